@@ -290,7 +290,9 @@ def main(argv=None):
     warm.distances(warm.fit_transform(meshes[:2]))
 
     # --- descriptors on the data set
-    cm = CMBOF(resolution=args.resolution, n_words=args.n_words, symmetries=48, device=dev, progress=False)
+    # pipeline=False: each mesh's stages timed alone (latency); the pipelined throughput follows
+    cm = CMBOF(resolution=args.resolution, n_words=args.n_words, symmetries=48, device=dev, progress=False,
+               pipeline=False)
     t0 = time.perf_counter()
     H = cm.fit_transform(meshes)
     t_fit = time.perf_counter() - t0
@@ -308,9 +310,21 @@ def main(argv=None):
     print(f"descriptors: {t_fit:.1f} s for {len(meshes)} models; per model median "
           + ", ".join(f"{k} {v['median'] * 1e3:.1f} ms" for k, v in tim.items()), flush=True)
 
+    # --- throughput: the next meshes posed and rendered while the SIFT threads describe the last ones
+    thr = {}
+    for sym in (24, 48):
+        cmt = CMBOF(resolution=args.resolution, n_words=args.n_words, symmetries=sym, device=dev, progress=False)
+        cmt.codebook_ = cm.codebook_
+        Ht = cmt.transform(meshes)
+        same = bool(np.array_equal(Ht, H if sym == 48 else H[:, :66]))
+        thr[str(sym)] = {"per_model_s": cmt.timings_["descriptor_throughput"], "same_descriptors": same}
+        print(f"pipelined throughput, {sym} symmetries: {cmt.timings_['descriptor_throughput'] * 1e3:.1f} ms a model"
+              f" (same descriptors as serial: {same})", flush=True)
+    report["descriptors"]["throughput"] = thr
+
     # --- 48 symmetries with the mirrored views' descriptors permuted instead of recomputed
     cmp_ = CMBOF(resolution=args.resolution, n_words=args.n_words, symmetries=48, device=dev, progress=False,
-                 mirror_features="permute")
+                 mirror_features="permute", pipeline=False)
     cmp_.codebook_ = cm.codebook_
     Hp = cmp_.transform(meshes)
     tim_p = {k: stats(v) for k, v in cmp_.timings_.items() if isinstance(v, list) and not k.startswith("cpu_")}
@@ -419,6 +433,11 @@ def markdown(r) -> str:
         c = d.get("per_model_cpu", {}).get(k)
         p = d.get("per_model_permute", {}).get(k)
         L.append(f"| {k} | {ms(s)} | {s['min'] * 1e3:.1f} | {s['max'] * 1e3:.1f} | {ms(c)} | {ms(p)} |")
+    if d.get("throughput"):
+        L += ["", "Pipelined (`CMBOF(pipeline=True)`, the default: the next meshes posed and rendered while the"
+              " SIFT threads describe the previous ones), wall time a model over the whole set: "
+              + "; ".join(f"{k} symmetries {v['per_model_s'] * 1e3:.1f} ms (descriptors equal to serial:"
+                          f" {v['same_descriptors']})" for k, v in d["throughput"].items()) + "."]
     L += ["", f"SIFT features a view: {d['features_per_view_mean']:.1f} on average,"
           f" {100 * d['empty_views_fraction']:.1f}% empty views; poses chosen: {d['pose_methods']}."
           " `descriptor` includes the mirrored views' SIFT (48 symmetries); `descriptor_24` leaves it out;"

@@ -62,11 +62,14 @@ import numpy as np
 
 from canonforms.canon.mesh import Mesh
 
-from .features import Codebook, mirror_descriptors, sift_descriptors
+from .features import Codebook, mirror_descriptors
 from .pose import POSE_METHODS, Pose, pose_normalise
 from .views import N_VIEWS, rotation_permutations, symmetry_permutations, view_directions, view_frames
 
 __all__ = ["CMBOF", "mirror_permutations"]
+
+#: meshes whose views may wait for the SIFT pool while the next one is posed and rendered
+_WINDOW = 2
 
 
 def mirror_permutations() -> np.ndarray:
@@ -163,6 +166,11 @@ class CMBOF:
         views), ``"descriptor"`` (their sum), and ``"cpu_<stage>"``: the
         process CPU seconds of each stage (all threads); and for the last matching: ``"match"`` (total seconds),
         ``"match_pairs"`` (number of ordered pairs) and ``"match_per_pair"``.
+        With ``pipeline`` a mesh's ``"sift"`` runs from the submission of its
+        views to the last one done, overlapping the next meshes' pose and
+        render; ``"features_wall"`` (seconds, whole call) and
+        ``"descriptor_throughput"`` (wall seconds a mesh including the
+        histograms) are the batch figures.
     """
 
     def __init__(
@@ -181,6 +189,7 @@ class CMBOF:
         progress: bool = True,
         n_jobs: int | None = None,
         mirror_features: str = "recompute",
+        pipeline: bool = True,
     ):
         if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 16:
             raise ValueError(f"resolution must be an int >= 16, got {resolution!r}")
@@ -209,6 +218,7 @@ class CMBOF:
         self.progress = progress
         self.n_jobs = n_jobs
         self.mirror_features = mirror_features
+        self.pipeline = bool(pipeline)
         self.codebook_: Codebook | None = None
         self.poses_: list[Pose] = []
         self.timings_: dict = {}
@@ -227,42 +237,75 @@ class CMBOF:
         return tqdm(it, desc=desc, total=total, leave=False)
 
     def _features(self, meshes: list[Mesh]) -> list[list[np.ndarray]]:
-        """Pose, render and SIFT every mesh: per mesh a list of 66 (or 132) descriptor arrays."""
+        """Pose, render and SIFT every mesh: per mesh a list of 66 (or 132) descriptor arrays.
+
+        Pose and rendering run in this thread (the renderer on ``device``);
+        each mesh's views go to a pool of SIFT threads.  With ``pipeline``
+        the next meshes are posed and rendered while the pool describes the
+        previous ones (at most ``_WINDOW`` meshes' images waiting), so on a
+        GPU machine the CPU cores and the GPU work at the same time; the
+        features do not depend on it.
+        """
+        from collections import deque
+
         from canonforms.kernels.raster import render_depth
 
+        from .features import SiftWorkers, depth_to_uint8
+
         dirs, up = view_directions(), view_frames()[:, 1]
-        t_pose, t_render, t_sift, t_mirror = [], [], [], []
-        cpu: dict[str, list] = {k: [] for k in ("cpu_pose", "cpu_render", "cpu_sift", "cpu_sift_mirror")}
-        feats, poses = [], []
-        for mesh in self._bar(meshes, "CM-BOF views", len(meshes)):
-            c0 = time.process_time()
-            t0 = time.perf_counter()
-            posed, pose = pose_normalise(
-                mesh, method=self.pose, resolution=self.pose_resolution,
-                device=self.device, random_state=self.random_state,
-            )
-            t1, c1 = time.perf_counter(), time.process_time()
-            depth = render_depth(posed.V, posed.F, dirs, resolution=self.resolution, device=self.device, up=up)
-            t2, c2 = time.perf_counter(), time.process_time()
-            kw = dict(max_features=self.max_features_per_view, sift_params=self.sift_params, n_jobs=self.n_jobs)
-            views = sift_descriptors(depth, **kw)
-            t3, c3 = time.perf_counter(), time.process_time()
-            if self.symmetries == 48:
-                if self.mirror_features == "permute":
-                    views += mirror_descriptors(views)
+        n = len(meshes)
+        tim = {k: [0.0] * n for k in ("pose", "render", "sift", "sift_mirror")}
+        cpu = {"cpu_" + k: [0.0] * n for k in tim}
+        feats: list = [None] * n
+        poses: list = [None] * n
+        permute = self.symmetries == 48 and self.mirror_features == "permute"
+        recompute = self.symmetries == 48 and not permute
+        pending: deque = deque()
+
+        def collect(i, futs, mfuts, t_sub):
+            for key, fs in (("sift", futs), ("sift_mirror", mfuts)):
+                if not fs:
+                    continue
+                res = [f.result() for f in fs]
+                # wall: from submission to the last view done (waiting in the pool included)
+                tim[key][i] = max(r[3] for r in res) - (t_sub if key == "sift" else min(r[2] for r in res))
+                cpu["cpu_" + key][i] = sum(r[1] for r in res)
+                if key == "sift":
+                    feats[i] = [r[0] for r in res]
                 else:
-                    views += sift_descriptors(depth, mirror=True, **kw)
-            t4, c4 = time.perf_counter(), time.process_time()
-            for key, dc in zip(cpu, (c1 - c0, c2 - c1, c3 - c2, c4 - c3)):
-                cpu[key].append(dc)
-            feats.append(views)
-            poses.append(pose)
-            t_pose.append(t1 - t0)
-            t_render.append(t2 - t1)
-            t_sift.append(t3 - t2)
-            t_mirror.append(t4 - t3)
+                    feats[i] += [r[0] for r in res]
+            if permute:
+                t0, c0 = time.perf_counter(), time.process_time()
+                feats[i] += mirror_descriptors(feats[i])
+                tim["sift_mirror"][i] = time.perf_counter() - t0
+                cpu["cpu_sift_mirror"][i] = time.process_time() - c0
+
+        t_start = time.perf_counter()
+        with SiftWorkers(max_features=self.max_features_per_view, sift_params=self.sift_params,
+                         n_jobs=self.n_jobs) as workers:
+            for i, mesh in enumerate(self._bar(meshes, "CM-BOF views", n)):
+                c0 = time.process_time()
+                t0 = time.perf_counter()
+                posed, poses[i] = pose_normalise(
+                    mesh, method=self.pose, resolution=self.pose_resolution,
+                    device=self.device, random_state=self.random_state,
+                )
+                t1, c1 = time.perf_counter(), time.process_time()
+                depth = render_depth(posed.V, posed.F, dirs, resolution=self.resolution, device=self.device, up=up)
+                imgs = depth_to_uint8(depth)
+                t2, c2 = time.perf_counter(), time.process_time()
+                tim["pose"][i], tim["render"][i] = t1 - t0, t2 - t1
+                cpu["cpu_pose"][i], cpu["cpu_render"][i] = c1 - c0, c2 - c1
+                futs = workers.submit(imgs, convert=False)
+                mfuts = workers.submit(imgs, mirror=True, convert=False) if recompute else []
+                pending.append((i, futs, mfuts, t2))
+                while len(pending) > (_WINDOW if self.pipeline else 0):
+                    collect(*pending.popleft())
+            while pending:
+                collect(*pending.popleft())
         self.poses_ = poses
-        self.timings_.update(pose=t_pose, render=t_render, sift=t_sift, sift_mirror=t_mirror, **cpu)
+        self.timings_.update(tim, **cpu)
+        self.timings_["features_wall"] = time.perf_counter() - t_start
         return feats
 
     def _fit_codebook(self, feats: list[list[np.ndarray]]) -> None:
@@ -290,6 +333,9 @@ class CMBOF:
         self.timings_["cpu_descriptor"] = [
             sum(t) for t in zip(*(self.timings_["cpu_" + k] for k in parts), c_hist)
         ]
+        # throughput: wall seconds a mesh over the whole call (pipelined stages overlap)
+        self.timings_["descriptor_throughput"] = (
+            self.timings_.get("features_wall", 0.0) + sum(t_hist)) / max(1, len(feats))
         return H
 
     def _check_fitted(self):

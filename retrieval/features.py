@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -27,6 +28,7 @@ __all__ = [
     "SIFT_DEFAULTS",
     "depth_to_uint8",
     "sift_descriptors",
+    "SiftWorkers",
     "mirror_permutation",
     "mirror_descriptors",
     "Codebook",
@@ -179,38 +181,94 @@ def sift_descriptors(
     imgs = depth_to_uint8(depth)
     if imgs.ndim == 2:
         imgs = imgs[None]
-    if max_features is not None and int(max_features) < 1:
-        raise ValueError(f"max_features must be >= 1 or None, got {max_features}")
-    params = dict(sift_params or {})
-    _sift(params, max_features)  # validate the parameters (and OpenCV) once, up front
     if n_jobs is None:
-        n_jobs = min(os.cpu_count() or 1, len(imgs))
-    n_jobs = max(1, min(int(n_jobs), len(imgs)))
-    local = threading.local()
+        n_jobs = os.cpu_count() or 1
+    if not isinstance(n_jobs, bool) and isinstance(n_jobs, (int, np.integer)) and n_jobs > 1:
+        n_jobs = min(int(n_jobs), len(imgs))
+    with SiftWorkers(max_features=max_features, sift_params=sift_params, n_jobs=n_jobs) as workers:
+        return [f.result()[0] for f in workers.submit(imgs, mirror=mirror, convert=False)]
 
-    def one(im):
+
+class SiftWorkers:
+    """A pool of threads running OpenCV SIFT on views, shared by many shapes.
+
+    :func:`sift_descriptors` describes one shape's views and waits; CM-BOF
+    instead submits each shape's views here and goes on posing and rendering
+    the next shape on the GPU while the CPU cores describe the previous ones
+    (``CMBOF(pipeline=True)``).  Use as a context manager::
+
+        with SiftWorkers(max_features=200, n_jobs=8) as w:
+            futures = w.submit(depth)          # one future a view
+            descs = [f.result()[0] for f in futures]
+
+    Each future's result is ``(descriptors (n_v, 128) uint8, thread CPU
+    seconds, start, end)`` (``time.perf_counter`` stamps).  With more than one
+    thread, OpenCV's own threading is set to 1 while the pool is open
+    (process-wide, restored on exit): OpenCV's pool (as many threads as
+    cores, busy-waiting between jobs) would otherwise run inside every worker
+    and oversubscribe the cores.  ``n_jobs=1`` runs every view at submission,
+    in the caller's thread (futures already done).
+    """
+
+    def __init__(self, *, max_features: int | None = None, sift_params: dict | None = None,
+                 n_jobs: int | None = None):
+        if max_features is not None and int(max_features) < 1:
+            raise ValueError(f"max_features must be >= 1 or None, got {max_features}")
+        self.max_features = None if max_features is None else int(max_features)
+        self.params = dict(sift_params or {})
+        _sift(self.params, self.max_features)  # validate the parameters (and OpenCV) once, up front
+        if n_jobs is None:
+            n_jobs = os.cpu_count() or 1
+        if isinstance(n_jobs, bool) or int(n_jobs) < 1:
+            raise ValueError(f"n_jobs must be a positive int or None, got {n_jobs!r}")
+        self.n_jobs = int(n_jobs)
+        self._local = threading.local()
+        self._pool = None
+        self._prev_threads = None
+
+    def __enter__(self) -> "SiftWorkers":
+        if self.n_jobs > 1:
+            import cv2
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._prev_threads = cv2.getNumThreads()
+            cv2.setNumThreads(1)
+            self._pool = ThreadPoolExecutor(max_workers=self.n_jobs, thread_name_prefix="sift")
+        return self
+
+    def __exit__(self, *exc):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=exc[0] is not None)
+            self._pool = None
+            import cv2
+
+            cv2.setNumThreads(self._prev_threads)
+        return False
+
+    def _one(self, im, mirror):
+        t0, c0 = time.perf_counter(), time.thread_time()
         # a detector per thread: OpenCV releases the GIL inside detectAndCompute
-        sift = getattr(local, "sift", None)
+        sift = getattr(self._local, "sift", None)
         if sift is None:
-            sift = local.sift = _sift(params, max_features)
-        return _describe(sift, im[:, ::-1] if mirror else im, max_features)
+            sift = self._local.sift = _sift(self.params, self.max_features)
+        d = _describe(sift, im[:, ::-1] if mirror else im, self.max_features)
+        return d, time.thread_time() - c0, t0, time.perf_counter()
 
-    if n_jobs == 1:
-        return [one(im) for im in imgs]
-    import cv2
-    from concurrent.futures import ThreadPoolExecutor
+    def submit(self, depth, *, mirror: bool = False, convert: bool = True) -> list:
+        """One future per view of ``depth (k, res, res)`` (float depth, or uint8 with ``convert=False``)."""
+        from concurrent.futures import Future
 
-    # one OpenCV thread per worker while the views run in parallel: OpenCV's
-    # own pool (as many threads as cores, busy-waiting between jobs) would
-    # otherwise run inside every worker and oversubscribe the cores; the
-    # setting is process-wide, so it is restored afterwards
-    prev = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        with ThreadPoolExecutor(max_workers=n_jobs) as pool:
-            return list(pool.map(one, imgs))
-    finally:
-        cv2.setNumThreads(prev)
+        imgs = depth_to_uint8(depth) if convert else np.asarray(depth)
+        if imgs.ndim == 2:
+            imgs = imgs[None]
+        if self._pool is not None:
+            return [self._pool.submit(self._one, im, mirror) for im in imgs]
+        out = []
+        for im in imgs:
+            f = Future()
+            f.set_result(self._one(im, mirror))
+            out.append(f)
+        return out
 
 
 def _describe(sift, im, max_features):

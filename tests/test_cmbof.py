@@ -340,3 +340,31 @@ def test_permuted_mirror_features_option(shapes, fitted):
     assert not np.array_equal(Hp[:, 66:], H[:2, 66:])  # differs from OpenCV on the mirrored pixels
     with pytest.raises(ValueError, match="mirror_features"):
         CMBOF(mirror_features="flip")
+
+
+def test_pipelined_descriptors_equal_serial_ones(shapes, fitted):
+    """Posing the next mesh while SIFT threads describe the previous ones changes nothing."""
+    cm, H = fitted
+    kw = dict(resolution=RES, n_words=WORDS, symmetries=48, progress=False, random_state=0)
+    serial = CMBOF(pipeline=False, n_jobs=1, **kw)
+    serial.codebook_ = cm.codebook_
+    piped = CMBOF(pipeline=True, n_jobs=3, **kw)
+    piped.codebook_ = cm.codebook_
+    Hs, Hp = serial.transform(shapes), piped.transform(shapes)
+    np.testing.assert_array_equal(Hs, Hp)
+    np.testing.assert_array_equal(Hp, H)
+    t = piped.timings_
+    assert t["features_wall"] > 0 and t["descriptor_throughput"] > 0
+    assert all(len(t[k]) == len(shapes) for k in ("pose", "render", "sift", "sift_mirror", "histogram"))
+    assert all(x > 0 for x in t["cpu_sift"]) and all(x > 0 for x in t["cpu_sift_mirror"])
+
+
+def test_sift_workers_bad_arguments():
+    from canonforms.retrieval.features import SiftWorkers
+
+    with pytest.raises(ValueError, match="n_jobs"):
+        SiftWorkers(n_jobs=0)
+    with pytest.raises(ValueError, match="max_features"):
+        SiftWorkers(max_features=0)
+    with pytest.raises(ValueError, match="unknown SIFT"):
+        SiftWorkers(sift_params={"octaves": 3})
