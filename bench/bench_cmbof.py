@@ -3,6 +3,7 @@
 
     python bench/bench_cmbof.py                                  # CPU (Warp CPU kernels)
     python bench/bench_cmbof.py --device cuda --sizes 60,1200 --repeat 3
+    python bench/bench_cmbof.py --device cuda --cross 300,1200            # query set vs set
 
 Full settings (66 views of 256 x 256, 1500-word random codebook, SIFT cap 200
 a view):
@@ -23,6 +24,12 @@ a view):
   :func:`clock_match_reference` on the first ``--ref-size`` shapes: the
   kernel is checked against it first (max abs difference) and the speed
   reported as the ratio of their per-pair times.
+* **query vs set**: ``--cross NA,NB`` query shapes against a set
+  (``CMBOF.distances(A, B)``, the ``Na * Nb``-pair kernel), next to the
+  all-pairs kernel on the stacked sets that the same matrix costs otherwise
+  (``distances(concatenate([A, B]))[:Na, Na:]``), for 24 and 48 symmetries;
+  checked first against the numpy ``clock_match_reference(A, perms, H_b=B)``
+  on ``--ref-size`` shapes a side, and against the stacked block.
 
 Writes ``bench_cmbof_<device>.json`` and ``.md`` under ``--out``.
 """
@@ -213,6 +220,50 @@ def sift_thread_scaling(mesh, resolution, dev, repeat):
     return rows
 
 
+def cross_matching(H, Na, Nb, dev, repeat, nref, codebook):
+    """Query set vs set: the ``Na * Nb``-pair kernel against the stacked all-pairs kernel.
+
+    ``H (N, 132, K)`` descriptors resampled into ``A (Na, ...)`` and
+    ``B (Nb, ...)``; times ``CMBOF.distances(A, B)`` (cross) and
+    ``CMBOF.distances(concatenate([A, B]))[:Na, Na:]`` (stacked) for 24 and 48
+    symmetries, after checking the cross kernel against the numpy reference
+    on the first ``nref`` shapes of each side and the stacked block.
+    """
+    from canonforms.kernels.clockmatch import clock_match, clock_match_reference
+    from canonforms.retrieval.cmbof import CMBOF, mirror_permutations
+    from canonforms.retrieval.views import rotation_permutations
+
+    rng = np.random.default_rng(1)
+    A = np.ascontiguousarray(H[rng.integers(0, len(H), Na)])
+    B = np.ascontiguousarray(H[rng.integers(0, len(H), Nb)])
+    rot = rotation_permutations().astype(np.int32)
+    qa, qb = A[:min(nref, Na)], B[:min(nref, Nb)]
+    err = {
+        "24": float(np.abs(clock_match(qa[:, :66], rot, H_b=qb[:, :66], device=dev)
+                           - clock_match_reference(qa[:, :66], rot, H_b=qb[:, :66])).max()),
+        "mirror": float(np.abs(clock_match(qa, mirror_permutations(), H_b=qb, device=dev)
+                               - clock_match_reference(qa, mirror_permutations(), H_b=qb)).max()),
+    }
+    out = {"Na": Na, "Nb": Nb, "reference_shapes": [len(qa), len(qb)], "max_abs_diff_vs_reference": err}
+    for sym in (24, 48):
+        cm = CMBOF(symmetries=sym, device=dev, progress=False)
+        cm.codebook_ = codebook
+        As, Bs = (A[:, :66], B[:, :66]) if sym == 24 else (A, B)
+        AB = np.concatenate([As, Bs])
+        cm.distances(As[:2], Bs[:3])  # compile outside the timed region
+        Dc, tc = timed(lambda: cm.distances(As, Bs), repeat)
+        Ds, ts = timed(lambda: cm.distances(AB)[:Na, Na:], repeat)
+        out[str(sym)] = {"cross": tc, "stacked": ts, "speedup": ts["median"] / tc["median"],
+                         "cross_per_pair_s": tc["median"] / (Na * Nb),
+                         "max_abs_diff_vs_stacked": float(np.abs(Dc - Ds).max())}
+        print(f"query vs set {Na} x {Nb}, {sym} symmetries: cross {tc['median']:.3f} s"
+              f" (min {tc['min']:.3f}, max {tc['max']:.3f}), stacked {ts['median']:.3f} s"
+              f" (min {ts['min']:.3f}, max {ts['max']:.3f}): {out[str(sym)]['speedup']:.2f}x;"
+              f" max |cross - stacked| {out[str(sym)]['max_abs_diff_vs_stacked']:.2g}", flush=True)
+    print(f"query vs set vs numpy reference ({len(qa)} x {len(qb)} shapes): max |diff| {err}", flush=True)
+    return out
+
+
 def versions():
     import scipy
 
@@ -262,6 +313,8 @@ def main(argv=None):
     ap.add_argument("--resolution", type=int, default=256)
     ap.add_argument("--n-words", type=int, default=1500)
     ap.add_argument("--big-faces", type=int, default=30000)
+    ap.add_argument("--cross", default=None,
+                    help="NA,NB for query-vs-set matching (default 20,60 on the CPU, 300,1200 on cuda)")
     args = ap.parse_args(argv)
     _need_cv2()
 
@@ -405,6 +458,8 @@ def main(argv=None):
               f" 48 symmetries {row['48']['median']:.3f} s; per pair {row['per_pair_24_s'] * 1e6:.2f} us"
               f" = {row['speedup_vs_numpy_24']:.0f}x numpy", flush=True)
     report["matching"] = match
+    na, nb = (int(x) for x in (args.cross or ("300,1200" if dev.startswith("cuda") else "20,60")).split(","))
+    report["cross"] = cross_matching(H, na, nb, dev, args.repeat, min(args.ref_size, 4), cm.codebook_)
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -478,6 +533,22 @@ def markdown(r) -> str:
         t = row["24"]
         L.append(f"| {N} | {t['median']:.3f} | {t['min']:.3f} | {t['max']:.3f} | {row['48']['median']:.3f} |"
                  f" {row['per_pair_24_s'] * 1e6:.2f} | {row['speedup_vs_numpy_24']:.0f} |")
+    c = r.get("cross")
+    if c:
+        e = c["max_abs_diff_vs_reference"]
+        L += ["", f"## Query set vs set: {c['Na']} queries x {c['Nb']} shapes", "",
+              f"`CMBOF.distances(A, B)` (the {c['Na']} x {c['Nb']}-pair kernel) against the all-pairs kernel on"
+              f" the stacked {c['Na'] + c['Nb']} shapes (`distances(concatenate([A, B]))[:Na, Na:]`)."
+              f" Checked against numpy `clock_match_reference(A, perms, H_b=B)` on {c['reference_shapes'][0]} x"
+              f" {c['reference_shapes'][1]} shapes: max |diff| {e['24']:.2g} (24), {e['mirror']:.2g} (mirror).", "",
+              "| symmetries | cross median s | min s | max s | stacked median s | min s | max s | stacked / cross |"
+              " us a pair (cross) | max abs(cross - stacked) |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for sym in ("24", "48"):
+            x = c[sym]
+            L.append(f"| {sym} | {x['cross']['median']:.3f} | {x['cross']['min']:.3f} | {x['cross']['max']:.3f} |"
+                     f" {x['stacked']['median']:.3f} | {x['stacked']['min']:.3f} | {x['stacked']['max']:.3f} |"
+                     f" {x['speedup']:.2f} | {x['cross_per_pair_s'] * 1e6:.2f} | {x['max_abs_diff_vs_stacked']:.2g} |")
     return "\n".join(L) + "\n"
 
 

@@ -1,4 +1,4 @@
-"""All-pairs clock matching of per-view word histograms (CM-BOF's shape distance).
+"""Clock matching of per-view word histograms (CM-BOF's shape distance): all pairs, or query vs set.
 
 Data: ``H (N, V, K)`` holds, for each of ``N`` shapes, one bag-of-words
 histogram over a ``K``-word codebook for each of its ``V`` views (66 in
@@ -12,8 +12,8 @@ max(sum h1, sum h2)``; an empty view (all zeros) matches only an empty view:
 ``dist = 0`` when both are empty and ``1`` when exactly one is (which the
 formula gives by itself, since the intersection is then 0).
 
-Algorithm (one device, all pairs)
----------------------------------
+Algorithm (one device)
+----------------------
 The views that ``perms`` ever pairs fall into blocks: the connected
 components of the graph with an edge ``v -- perms[p, v]`` (for a symmetry
 group these are its orbits; for the octahedron's 66 views and 24 rotations,
@@ -32,6 +32,14 @@ permutation and takes the minimum.  Work is ``N^2 / 2 * K * sum_b s_b^2``
 min-adds, ``sum_b s_b^2 = 1332`` for CM-BOF instead of ``66^2 = 4356``.
 Rows of shapes are processed in chunks of ``block`` shapes so the per-pair
 buffer stays bounded.
+
+Query vs set (``clock_match(H, perms, H_b=B)``): the same three kernels with
+a k-major copy per set, ``H``'s as the rows and ``B``'s as the columns of
+each block's min-sum product, and no triangle: every one of the ``Na * Nb``
+pairs is formed and only ``D[a, b]`` (the ``q_ab`` sums) is read off it.
+Work is ``Na * Nb * K * sum_b s_b^2``, against ``(Na + Nb)^2 / 2`` pairs for
+the all-pairs kernel on the stacked sets, whose block ``[:Na, Na:]`` it
+reproduces bit for bit (the same float32 intersections in the same order).
 
 Precision: histograms are float32 on the device and intersections accumulate
 in float32 (exact for integer counts below 2^24), each view distance is a
@@ -116,19 +124,22 @@ def _gather_kernel(
 
 @wp.kernel
 def _minsum_kernel(
-    XT: wp.array2d(dtype=wp.vec4),  # (K, C4): block histograms, k-major, 4 columns a vec4
-    sums: wp.array(dtype=float),  # (4 * C4,) histogram sums of the same columns
+    XTr: wp.array2d(dtype=wp.vec4),  # (K, C4r): row set's block histograms, k-major, 4 columns a vec4
+    sums_r: wp.array(dtype=float),  # (4 * C4r,) their histogram sums
+    XTc: wp.array2d(dtype=wp.vec4),  # (K, C4c): column set's (the same arrays in the one-set case)
+    sums_c: wp.array(dtype=float),  # (4 * C4c,)
     s: int,  # views in this block
-    n_shapes: int,
-    a0: int,  # first shape of the row chunk
+    n_cols: int,  # shapes of the column set
+    tri: int,  # 1: one set, form only the pairs a <= b; 0: two sets, every pair
+    a0: int,  # first (row) shape of the row chunk
     a1: int,  # one past its last shape
     rg0: int,  # first row group (4 rows) of the chunk
     n_rg: int,
-    cg0: int,  # first column group needed (columns of shapes < a0 are never needed)
+    cg0: int,  # first column group needed (one set: columns of shapes < a0 are never needed)
     n_cg: int,
     qoff: int,  # offset of this block's (v, u) pairs in the pair axis
     Q: int,
-    out: wp.array3d(dtype=float),  # (a1 - a0, N, Q) view distances per shape pair
+    out: wp.array3d(dtype=float),  # (a1 - a0, n_cols, Q) view distances per shape pair
 ):
     tid = wp.tid()
     # swizzle: 16 x 16 threads per supertile, supertile rows grouped by _GROUP
@@ -153,20 +164,21 @@ def _minsum_kernel(
         return
     rg = rg0 + rgl
     cg = cg0 + cgl
-    # skip tiles wholly below the diagonal of shape pairs (b < a for every entry)
-    row_first = wp.max(rg * 4, a0 * s)
-    col_last = wp.min(cg * 4 + 3, n_shapes * s - 1)
-    if col_last // s < row_first // s:
-        return
+    if tri != 0:
+        # skip tiles wholly below the diagonal of shape pairs (b < a for every entry)
+        row_first = wp.max(rg * 4, a0 * s)
+        col_last = wp.min(cg * 4 + 3, n_cols * s - 1)
+        if col_last // s < row_first // s:
+            return
 
     acc0 = wp.vec4(0.0)
     acc1 = wp.vec4(0.0)
     acc2 = wp.vec4(0.0)
     acc3 = wp.vec4(0.0)
-    K = XT.shape[0]
+    K = XTr.shape[0]
     for k in range(K):
-        ra = XT[k, rg]
-        cb = XT[k, cg]
+        ra = XTr[k, rg]
+        cb = XTc[k, cg]
         acc0 += wp.min(wp.vec4(ra[0]), cb)
         acc1 += wp.min(wp.vec4(ra[1]), cb)
         acc2 += wp.min(wp.vec4(ra[2]), cb)
@@ -184,28 +196,30 @@ def _minsum_kernel(
                 acc = acc3
             a = row // s
             vp = row - a * s
-            sa = sums[row]
+            sa = sums_r[row]
             for j in range(4):
                 col = cg * 4 + j
-                if col < n_shapes * s:
+                if col < n_cols * s:
                     b = col // s
-                    if b >= a:
+                    if tri == 0 or b >= a:
                         up = col - b * s
-                        out[a - a0, b, qoff + vp * s + up] = _view_dist(acc[j], sa, sums[col])
+                        out[a - a0, b, qoff + vp * s + up] = _view_dist(acc[j], sa, sums_c[col])
 
 
 @wp.kernel
 def _reduce_kernel(
-    dist: wp.array3d(dtype=float),  # (a1 - a0, N, Q)
+    dist: wp.array3d(dtype=float),  # (a1 - a0, n_cols, Q)
     q_ab: wp.array2d(dtype=wp.int32),  # (P, V): pair index of (v, perms[p, v])
     q_ba: wp.array2d(dtype=wp.int32),  # (P, V): pair index of (perms[p, v], v)
     a0: int,
-    D: wp.array2d(dtype=wp.float64),  # (N, N)
+    tri: int,  # 1: one set, pairs a <= b give D[a, b] and D[b, a]; 0: two sets, D[a, b] only
+    D: wp.array2d(dtype=wp.float64),  # (n_rows, n_cols)
 ):
     al, b = wp.tid()
     a = a0 + al
-    if b < a:
+    if tri != 0 and b < a:
         return
+    both = tri != 0 and b != a
     P = q_ab.shape[0]
     V = q_ab.shape[1]
     best_ab = wp.float64(1.0e30)
@@ -213,31 +227,46 @@ def _reduce_kernel(
     for p in range(P):
         # float64 sums: the 66 float32 view distances add without further rounding
         s_ab = wp.float64(0.0)
-        s_ba = wp.float64(0.0)
         for v in range(V):
             s_ab += wp.float64(dist[al, b, q_ab[p, v]])
-            s_ba += wp.float64(dist[al, b, q_ba[p, v]])
         best_ab = wp.min(best_ab, s_ab)
-        best_ba = wp.min(best_ba, s_ba)
+        if both:
+            s_ba = wp.float64(0.0)
+            for v in range(V):
+                s_ba += wp.float64(dist[al, b, q_ba[p, v]])
+            best_ba = wp.min(best_ba, s_ba)
     D[a, b] = best_ab
-    if b != a:
+    if both:
         D[b, a] = best_ba
 
 
 # ----------------------------------------------------------------------------- host side
 
-def _check_H(H) -> np.ndarray:
+def _check_H(H, name: str = "H") -> np.ndarray:
     H = np.asarray(H)
     if H.ndim != 3:
-        raise ValueError(f"H must be (N, V, K) histograms, got shape {H.shape}")
+        raise ValueError(f"{name} must be (N, V, K) histograms, got shape {H.shape}")
     if not (np.issubdtype(H.dtype, np.floating) or np.issubdtype(H.dtype, np.integer)) or H.dtype == bool:
-        raise ValueError(f"H must hold real numbers, got dtype {H.dtype}")
+        raise ValueError(f"{name} must hold real numbers, got dtype {H.dtype}")
     H = np.ascontiguousarray(H, dtype=np.float32)  # no copy when already so
     if not np.all(np.isfinite(H)):
-        raise ValueError("H contains NaN or inf (or values beyond float32 range)")
+        raise ValueError(f"{name} contains NaN or inf (or values beyond float32 range)")
     if H.size and H.min() < 0:
-        raise ValueError(f"H must be non-negative histograms, got a minimum of {float(H.min())}")
+        raise ValueError(f"{name} must be non-negative histograms, got a minimum of {float(H.min())}")
     return H
+
+
+def _check_sets(H, H_b):
+    """Validated float32 ``H`` and ``H_b`` (``None`` stays ``None``: the one-set case)."""
+    H = _check_H(H)
+    if H_b is None:
+        return H, None
+    H_b = _check_H(H_b, "H_b")
+    if H_b.shape[1] != H.shape[1]:
+        raise ValueError(f"H_b has {H_b.shape[1]} views a shape but H has {H.shape[1]}: the sets must agree")
+    if H_b.shape[2] != H.shape[2]:
+        raise ValueError(f"H_b has {H_b.shape[2]} words a view but H has {H.shape[2]}: the sets must agree")
+    return H, H_b
 
 
 def _check_perms(perms, V: int) -> np.ndarray:
@@ -283,29 +312,33 @@ def view_distance_matrix(H_a, H_b) -> np.ndarray:
     return np.clip(Dv, 0.0, 1.0)
 
 
-def clock_match_reference(H, perms) -> np.ndarray:
+def clock_match_reference(H, perms, H_b=None) -> np.ndarray:
     """Plain numpy clock matching, the definition written out (slow; for tests and small N).
 
     Parameters
     ----------
-    H : (N, V, K) float
+    H : (Na, V, K) float
         Per-shape, per-view word histograms.
     perms : (P, V) int
         View correspondences to try.
+    H_b : (Nb, V, K) float, optional
+        A second set of shapes; omitted: ``H`` against itself.
 
     Returns
     -------
-    D : (N, N) float64
-        ``D[a, b] = min_p sum_v dist(H[a, v], H[b, perms[p, v]])``.
+    D : (Na, Nb) float64
+        ``D[a, b] = min_p sum_v dist(H[a, v], H_b[b, perms[p, v]])`` (``H_b = H``
+        when omitted, ``Nb = Na``).
     """
-    H = _check_H(H).astype(np.float64)
-    N, V, _ = H.shape
-    perms = _check_perms(perms, V)
-    D = np.empty((N, N))
-    rows = np.arange(V)
-    for a in range(N):
-        for b in range(N):
-            Dv = view_distance_matrix(H[a], H[b])
+    H, H_b = _check_sets(H, H_b)
+    H = H.astype(np.float64)
+    H_b = H if H_b is None else H_b.astype(np.float64)
+    perms = _check_perms(perms, H.shape[1])
+    D = np.empty((H.shape[0], H_b.shape[0]))
+    rows = np.arange(H.shape[1])
+    for a in range(H.shape[0]):
+        for b in range(H_b.shape[0]):
+            Dv = view_distance_matrix(H[a], H_b[b])
             D[a, b] = Dv[rows[None, :], perms].sum(1).min()
     return D
 
@@ -344,11 +377,14 @@ def view_blocks(perms, V: int | None = None):
 
 
 class _Plan:
-    """Host-side preparation shared by the Warp and OpenCL launchers."""
+    """Host-side preparation shared by the Warp and OpenCL launchers.
 
-    def __init__(self, shape: tuple, perms: np.ndarray, block):
-        N, V, K = shape
-        self.N, self.V, self.K = N, V, K
+    ``Na`` row shapes against ``Nb`` column shapes; ``cross`` is False for one
+    set against itself (``Nb = Na``, only pairs ``a <= b`` formed).
+    """
+
+    def __init__(self, Na: int, Nb: int, cross: bool, V: int, K: int, perms: np.ndarray, block):
+        self.Na, self.Nb, self.cross, self.V, self.K = Na, Nb, cross, V, K
         self.blocks = view_blocks(perms, V)
         sizes = np.array([len(b) for b in self.blocks])
         self.qoffs = np.concatenate([[0], np.cumsum(sizes**2)[:-1]]).astype(np.int64)
@@ -363,139 +399,161 @@ class _Plan:
         vv = np.broadcast_to(np.arange(V), perms.shape)
         self.q_ab = np.ascontiguousarray(q(vv, perms), np.int32)  # (P, V)
         self.q_ba = np.ascontiguousarray(q(perms, vv), np.int32)  # u = perms[p, v] in row a, v in row b
-        # per block: columns of its k-major copy (made on the device), in groups of 4
-        self.C4 = [(N * len(b) + 3) // 4 for b in self.blocks]
+        # per block: columns of the k-major copies (made on the device), in groups of 4
+        self.C4a = [(Na * len(b) + 3) // 4 for b in self.blocks]
+        self.C4b = [(Nb * len(b) + 3) // 4 for b in self.blocks] if cross else self.C4a
         if block is None:
-            block = max(1, _PAIR_BUFFER // max(1, N * self.Q))
+            block = max(1, _PAIR_BUFFER // max(1, Nb * self.Q))
         if isinstance(block, (bool, np.bool_)) or not isinstance(block, (int, np.integer)) or block < 1:
             raise ValueError(f"block must be a positive int (shapes per row chunk), got {block!r}")
-        self.block = int(min(block, N))
+        self.block = int(min(block, Na))
+        self.tri = 0 if cross else 1
 
     def chunks(self):
-        for a0 in range(0, self.N, self.block):
-            yield a0, min(self.N, a0 + self.block)
+        for a0 in range(0, self.Na, self.block):
+            yield a0, min(self.Na, a0 + self.block)
 
     def grid(self, bi: int, a0: int, a1: int):
         """Row/column group ranges and the flat thread count for block ``bi``."""
         s = len(self.blocks[bi])
         rg0 = (a0 * s) // 4
         n_rg = (a1 * s + 3) // 4 - rg0
-        cg0 = rg0  # columns of shapes before a0 pair only with rows below the diagonal
-        n_cg = self.C4[bi] - cg0
+        # one set: columns of shapes before a0 pair only with rows below the diagonal
+        cg0 = 0 if self.cross else rg0
+        n_cg = self.C4b[bi] - cg0
         SR = (n_rg + _TILE - 1) // _TILE
         SC = (n_cg + _TILE - 1) // _TILE
         return s, rg0, n_rg, cg0, n_cg, SR * SC * _TILE * _TILE
 
 
-def clock_match(H, perms, *, device=None, block=None) -> np.ndarray:
-    """All-pairs clock-matching distances of shapes described by per-view histograms.
+def clock_match(H, perms, *, H_b=None, device=None, block=None) -> np.ndarray:
+    """Clock-matching distances of shapes described by per-view histograms: all pairs, or query vs set.
 
     Parameters
     ----------
-    H : (N, V, K) float
+    H : (Na, V, K) float
         Non-negative word histograms, one per shape and view (converted to
         float32: word counts are exact).
     perms : (P, V) int
         ``perms[p, v]`` is the view of the second shape compared with view
         ``v`` of the first under correspondence ``p``.
+    H_b : (Nb, V, K) float, optional
+        A second set (same ``V`` and ``K``): every shape of ``H`` against
+        every shape of ``H_b``, ``Na * Nb`` shape pairs.  Omitted: all pairs
+        of ``H`` (``Na^2 / 2`` pairs formed, both orders read off them).
     device : None or str
         ``"cpu"``, ``"cuda[:i]"`` (Warp) or ``"opencl[:i]"``.
     block : int, optional
-        Shapes per row chunk; the device holds a ``(block, N, Q)`` float32
-        buffer (``Q`` = sum of squared view-block sizes, 1332 for CM-BOF).
-        Default: as many as fit in 512 MiB.
+        Shapes of ``H`` per row chunk; the device holds a ``(block, Nb, Q)``
+        float32 buffer (``Q`` = sum of squared view-block sizes, 1332 for
+        CM-BOF).  Default: as many as fit in 512 MiB.
 
     Returns
     -------
-    D : (N, N) float64
-        ``D[a, b] = min_p sum_v dist(H[a, v], H[b, perms[p, v]])`` (see the
-        module docstring), accumulated in float32.  Symmetric when ``perms``
-        is closed under inverses (a group).
+    D : (Na, Nb) float64
+        ``D[a, b] = min_p sum_v dist(H[a, v], H_b[b, perms[p, v]])`` with
+        ``H_b = H`` when omitted (see the module docstring), accumulated in
+        float32.  One set: symmetric when ``perms`` is closed under inverses
+        (a group).  ``clock_match(H, perms, H_b=B)`` equals the block
+        ``[:Na, Na:]`` of ``clock_match(concatenate([H, B]), perms)`` bit for
+        bit: the same float32 intersections and the same summation order.
     """
-    H = _check_H(H)
-    N, V, _ = H.shape
+    H, H_b = _check_sets(H, H_b)
+    Na, V, K = H.shape
+    Nb = Na if H_b is None else H_b.shape[0]
     perms = _check_perms(perms, V)
     dev = resolve_device(device)
-    if N == 0 or H.shape[2] == 0:
-        return np.zeros((N, N))  # no words: every view is empty and matches every other
-    plan = _Plan(H.shape, perms, block)
+    if Na == 0 or Nb == 0 or K == 0:
+        return np.zeros((Na, Nb))  # no words: every view is empty and matches every other
+    plan = _Plan(Na, Nb, H_b is not None, V, K, perms, block)
     if dev.is_warp:
-        D = _clock_warp(H, plan, dev)
+        D = _clock_warp(H, H_b, plan, dev)
     else:
-        D = _clock_opencl(H, plan, dev)
+        D = _clock_opencl(H, H_b, plan, dev)
     return D.astype(np.float64)
 
 
-def _clock_warp(H: np.ndarray, plan: _Plan, dev: Device) -> np.ndarray:
+def _clock_warp(H: np.ndarray, H_b, plan: _Plan, dev: Device) -> np.ndarray:
     name = dev.warp_name
-    N = plan.N
-    # on the CPU the kernels read the caller's array in place
-    Hw = wp.array(H, dtype=wp.float32, device=name, copy=name != "cpu")
-    XT, sums = [], []
-    for bi, b in enumerate(plan.blocks):
-        XT.append(wp.empty((plan.K, plan.C4[bi]), dtype=wp.vec4, device=name))
-        sums.append(wp.empty(4 * plan.C4[bi], dtype=wp.float32, device=name))
-        views = wp.array(b.astype(np.int32), dtype=wp.int32, device=name)
-        wp.launch(_gather_kernel, dim=plan.C4[bi], inputs=[Hw, views, XT[bi], sums[bi]], device=name)
+
+    def gather(Hn, C4):
+        # on the CPU the kernels read the caller's array in place
+        Hw = wp.array(Hn, dtype=wp.float32, device=name, copy=name != "cpu")
+        XT, sums = [], []
+        for bi, b in enumerate(plan.blocks):
+            XT.append(wp.empty((plan.K, C4[bi]), dtype=wp.vec4, device=name))
+            sums.append(wp.empty(4 * C4[bi], dtype=wp.float32, device=name))
+            views = wp.array(b.astype(np.int32), dtype=wp.int32, device=name)
+            wp.launch(_gather_kernel, dim=C4[bi], inputs=[Hw, views, XT[bi], sums[bi]], device=name)
+        return XT, sums
+
+    XTa, sums_a = gather(H, plan.C4a)
+    XTb, sums_b = (XTa, sums_a) if H_b is None else gather(H_b, plan.C4b)
     q_ab = wp.array(plan.q_ab, dtype=wp.int32, device=name)
     q_ba = wp.array(plan.q_ba, dtype=wp.int32, device=name)
-    D = wp.zeros((N, N), dtype=wp.float64, device=name)
-    buf = wp.empty((plan.block, N, plan.Q), dtype=wp.float32, device=name)
+    D = wp.zeros((plan.Na, plan.Nb), dtype=wp.float64, device=name)
+    buf = wp.empty((plan.block, plan.Nb, plan.Q), dtype=wp.float32, device=name)
     for a0, a1 in plan.chunks():
         for bi in range(len(plan.blocks)):
             s, rg0, n_rg, cg0, n_cg, threads = plan.grid(bi, a0, a1)
             wp.launch(
                 _minsum_kernel,
                 dim=threads,
-                inputs=[XT[bi], sums[bi], s, N, a0, a1, rg0, n_rg, cg0, n_cg,
-                        int(plan.qoffs[bi]), plan.Q, buf],
+                inputs=[XTa[bi], sums_a[bi], XTb[bi], sums_b[bi], s, plan.Nb, plan.tri, a0, a1,
+                        rg0, n_rg, cg0, n_cg, int(plan.qoffs[bi]), plan.Q, buf],
                 device=name,
             )
-        wp.launch(_reduce_kernel, dim=(a1 - a0, N), inputs=[buf, q_ab, q_ba, a0, D], device=name)
+        wp.launch(_reduce_kernel, dim=(a1 - a0, plan.Nb), inputs=[buf, q_ab, q_ba, a0, plan.tri, D],
+                  device=name)
     return D.numpy()
 
 
-def _clock_opencl(H: np.ndarray, plan: _Plan, dev: Device) -> np.ndarray:
+def _clock_opencl(H: np.ndarray, H_b, plan: _Plan, dev: Device) -> np.ndarray:
     import pyopencl as cl
 
     ctx, queue, _ = opencl_context(dev.index)
     acc = "double" if opencl_has_fp64(dev.index) else "float"
     prg = opencl_program(dev.index, "clockmatch.cl", ACC=acc)
+    k_gather = cl.Kernel(prg, "gather")
     k_minsum = cl.Kernel(prg, "minsum")
     k_reduce = cl.Kernel(prg, "reduce_perms")
     mf = cl.mem_flags
-    N, V, P = plan.N, plan.V, plan.q_ab.shape[0]
+    V, P = plan.V, plan.q_ab.shape[0]
+    i32 = np.int32
 
     def ro(x):
         return cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(x))
 
-    k_gather = cl.Kernel(prg, "gather")
-    Hb = ro(H)
-    XT, sums = [], []
-    for bi, b in enumerate(plan.blocks):
-        cols = 4 * plan.C4[bi]
-        XT.append(cl.Buffer(ctx, mf.READ_WRITE, size=plan.K * cols * 4))
-        sums.append(cl.Buffer(ctx, mf.READ_WRITE, size=cols * 4))
-        cl.enqueue_fill_buffer(queue, XT[bi], np.float32(0), 0, plan.K * cols * 4)
-        cl.enqueue_fill_buffer(queue, sums[bi], np.float32(0), 0, cols * 4)
-        views = ro(b.astype(np.int32))
-        k_gather(queue, (N * len(b),), None, Hb, views, np.int32(len(b)), np.int32(V), np.int32(plan.K),
-                 np.int32(cols), XT[bi], sums[bi])
+    def gather(Hn, C4):
+        Hb = ro(Hn)
+        XT, sums = [], []
+        for bi, b in enumerate(plan.blocks):
+            cols = 4 * C4[bi]
+            XT.append(cl.Buffer(ctx, mf.READ_WRITE, size=plan.K * cols * 4))
+            sums.append(cl.Buffer(ctx, mf.READ_WRITE, size=cols * 4))
+            cl.enqueue_fill_buffer(queue, XT[bi], np.float32(0), 0, plan.K * cols * 4)
+            cl.enqueue_fill_buffer(queue, sums[bi], np.float32(0), 0, cols * 4)
+            views = ro(b.astype(np.int32))
+            k_gather(queue, (Hn.shape[0] * len(b),), None, Hb, views, i32(len(b)), i32(V), i32(plan.K),
+                     i32(cols), XT[bi], sums[bi])
+        return XT, sums
+
+    XTa, sums_a = gather(H, plan.C4a)
+    XTb, sums_b = (XTa, sums_a) if H_b is None else gather(H_b, plan.C4b)
     q_ab, q_ba = ro(plan.q_ab), ro(plan.q_ba)
-    buf = cl.Buffer(ctx, mf.READ_WRITE, size=max(4, plan.block * N * plan.Q * 4))
-    Dh = np.zeros((N, N), np.float64 if acc == "double" else np.float32)
+    buf = cl.Buffer(ctx, mf.READ_WRITE, size=max(4, plan.block * plan.Nb * plan.Q * 4))
+    Dh = np.zeros((plan.Na, plan.Nb), np.float64 if acc == "double" else np.float32)
     Db = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=Dh)
-    i32 = np.int32
     for a0, a1 in plan.chunks():
         for bi in range(len(plan.blocks)):
             s, rg0, n_rg, cg0, n_cg, threads = plan.grid(bi, a0, a1)
             k_minsum(
-                queue, (threads,), None, XT[bi], sums[bi], i32(plan.K), i32(plan.C4[bi]), i32(s),
-                i32(N), i32(a0), i32(a1), i32(rg0), i32(n_rg), i32(cg0), i32(n_cg),
-                i32(plan.qoffs[bi]), i32(plan.Q), buf,
+                queue, (threads,), None, XTa[bi], sums_a[bi], XTb[bi], sums_b[bi], i32(plan.K),
+                i32(plan.C4a[bi]), i32(plan.C4b[bi]), i32(s), i32(plan.Nb), i32(plan.tri), i32(a0), i32(a1),
+                i32(rg0), i32(n_rg), i32(cg0), i32(n_cg), i32(plan.qoffs[bi]), i32(plan.Q), buf,
             )
-        k_reduce(queue, (a1 - a0, N), None, buf, q_ab, q_ba, i32(P), i32(V), i32(N), i32(plan.Q),
-                 i32(a0), Db)
+        k_reduce(queue, (a1 - a0, plan.Nb), None, buf, q_ab, q_ba, i32(P), i32(V), i32(plan.Nb), i32(plan.Q),
+                 i32(a0), i32(plan.tri), Db)
     cl.enqueue_copy(queue, Dh, Db)
     queue.finish()
     return Dh

@@ -35,9 +35,9 @@ as much as the histograms of a quarter-turned image do (17.2), against 35-41
 between the histograms of different images.
 The distance is
 
-    D48[a, b] = min(D24[a, b], (M[a, b] + M'[a, b]) / 2),
-    M[a, b]  = min over reflections p of sum_v dist(H[a, v], Hmirror[b, perm_p[v]]),
-    M'[a, b] = the same with the mirrored images on a's side,
+    D48[a, b] = min(D24[a, b], min over reflections p of (M_p[a, b] + M'_p[a, b]) / 2),
+    M_p[a, b]  = sum_v dist(H[a, v], Hmirror[b, perm_p[v]]),
+    M'_p[a, b] = the same with the mirrored images on a's side,
 
 so ``D48 <= D24`` exactly, both are symmetric, and a mirrored shape is at
 distance about 0 from its original under ``D48`` only.  The two-sided mean
@@ -84,12 +84,6 @@ def mirror_permutations() -> np.ndarray:
     """
     refl = symmetry_permutations()[24:].astype(np.int32)
     return np.ascontiguousarray(np.concatenate([N_VIEWS + refl, refl], axis=1))
-
-
-def _clock_match(H, perms, device):
-    from canonforms.kernels.clockmatch import clock_match
-
-    return np.asarray(clock_match(np.ascontiguousarray(H, dtype=np.float32), perms, device=device))
 
 
 def _check_meshes(meshes) -> list[Mesh]:
@@ -393,26 +387,36 @@ class CMBOF:
 
         Notes
         -----
-        Query-vs-set matching runs the all-pairs kernel over the concatenated
-        sets and keeps the off-diagonal block, so it costs ``(Na + Nb)^2`` pairs.
+        With ``desc_b``, both the 24-rotation term and the mirror term run
+        the query-vs-set kernel (``clock_match(..., H_b=desc_b)``): ``Na * Nb``
+        shape pairs, equal to the block ``[:Na, Na:]`` of
+        ``distances(concatenate([desc_a, desc_b]))``.  The mirror term needs no
+        second pass: row ``a``'s 132 views against column ``b``'s under
+        :func:`mirror_permutations` sum ``a``'s rendered views against ``b``'s
+        mirrored ones and ``a``'s mirrored views against ``b``'s rendered
+        ones: the two one-sided terms of the module notes under the same
+        reflection, minimised over reflections (as the all-pairs path does).
+        ``timings_["match_pairs"]`` counts the ordered pairs formed
+        (``Na^2`` or ``Na * Nb``).
         """
+        from canonforms.kernels.clockmatch import clock_match
+
         A = self._check_desc(desc_a, "desc_a")
-        if desc_b is None:
-            H, na = A, None
-        else:
+        B = None
+        if desc_b is not None:
             B = self._check_desc(desc_b, "desc_b")
             if B.shape[1:] != A.shape[1:]:
                 raise ValueError(f"desc_a is {A.shape} but desc_b is {B.shape}: views and words must agree")
-            H, na = np.concatenate([A, B]), A.shape[0]
+        rot = rotation_permutations().astype(np.int32)
         t0 = time.perf_counter()
-        D = _clock_match(H[:, :N_VIEWS], rotation_permutations().astype(np.int32), self.device).astype(np.float64)
+        D = clock_match(A[:, :N_VIEWS], rot, H_b=None if B is None else B[:, :N_VIEWS], device=self.device)
         if self.symmetries == 48:
-            M = _clock_match(H, mirror_permutations(), self.device).astype(np.float64) / 2.0
+            M = clock_match(A, mirror_permutations(), H_b=B, device=self.device) / 2.0
             D = np.minimum(D, M)
         dt = time.perf_counter() - t0
-        pairs = H.shape[0] ** 2
-        self.timings_.update(match=dt, match_pairs=pairs, match_per_pair=dt / pairs)
-        return D if na is None else D[:na, na:]
+        pairs = A.shape[0] * (A.shape[0] if B is None else B.shape[0])
+        self.timings_.update(match=dt, match_pairs=pairs, match_per_pair=dt / max(1, pairs))
+        return D
 
     def _check_desc(self, H, name) -> np.ndarray:
         H = np.asarray(H)

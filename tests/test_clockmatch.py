@@ -1,4 +1,4 @@
-"""Clock matching (kernels/clockmatch.py) against the numpy definition.
+"""Clock matching (kernels/clockmatch.py), all pairs and query vs set, against the numpy definition.
 
 Histograms are sparse random word counts with empty views included; the
 permutation sets are small cyclic groups acting on blocks of views (the
@@ -130,6 +130,100 @@ def test_warp_equals_opencl(rng):
     b = clock_match(H, perms, device="opencl")
     # same thread mapping and summation order: agreement to rounding of the division
     np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+    # query vs set, sizes off the 4-wide groups
+    B = sparse_histograms(rng, 7, V, K)
+    a = clock_match(H[:5], perms, H_b=B, device="cpu")
+    b = clock_match(H[:5], perms, H_b=B, device="opencl")
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+# ------------------------------------------------------------------ query set vs set
+
+@pytest.mark.parametrize("Na, Nb, K", [(1, 2, 5), (3, 7, 31), (5, 17, 33), (4, 1, 32)])
+def test_cross_matches_reference(device, rng, Na, Nb, K):
+    # Nb * s straddles the 4-wide column groups; 17 shapes of the 24-view block are
+    # 102 column groups, past the 64-wide (16-group) tiles
+    V = 30
+    perms = cyclic_group(V, [24, 6], power=2)[1:]  # 11 permutations, no identity
+    A = sparse_histograms(rng, Na, V, K, density=0.4)  # shape 0 of each set has no features
+    B = sparse_histograms(rng, Nb, V, K, density=0.4)
+    D = clock_match(A, perms, H_b=B, device=device)
+    R = clock_match_reference(A, perms, H_b=B)
+    assert D.shape == (Na, Nb) and D.dtype == np.float64
+    assert_close(D, R, f"Na={Na} Nb={Nb} K={K}")
+    # the stacked all-pairs computation's off-diagonal block, bit for bit
+    S = clock_match(np.concatenate([A, B]), perms, device=device)
+    np.testing.assert_array_equal(D, S[:Na, Na:])
+
+
+def test_cross_not_a_group(device, rng):
+    # no inverses in perms: D[a, b] uses perms as given, never the transposed sums
+    V, K = 7, 16
+    perms = np.array([np.roll(np.arange(V), 1), np.roll(np.arange(V), 3)])
+    A = sparse_histograms(rng, 3, V, K, empty=0.0)
+    B = sparse_histograms(rng, 6, V, K, empty=0.0)
+    A[0], B[0] = rng.integers(0, 3, (V, K)), rng.integers(0, 3, (V, K))
+    D = clock_match(A, perms, H_b=B, device=device)
+    assert_close(D, clock_match_reference(A, perms, H_b=B), "cross, non-group")
+    Dt = clock_match(B, perms, H_b=A, device=device)
+    assert np.abs(D - Dt.T).max() > 1e-3, "test data should make the asymmetry visible"
+    assert_close(Dt, clock_match_reference(B, perms, H_b=A), "cross, non-group, swapped")
+
+
+@pytest.mark.parametrize("block", [None, 23])
+def test_cross_many_thread_blocks(device, rng, block):
+    # 43 row shapes of the 24-view block: 17 supertile rows (a full group of 8 and a
+    # partial one); chunks of 23 start the 6-view block's rows inside a row group
+    V, K = 30, 6
+    perms = cyclic_group(V, [24, 6], power=2)[1:]
+    A = sparse_histograms(rng, 43, V, K, density=0.5)
+    B = sparse_histograms(rng, 9, V, K, density=0.5)
+    D = clock_match(A, perms, H_b=B, device=device, block=block)
+    assert_close(D, clock_match_reference(A, perms, H_b=B), f"43 x 9, block={block}")
+
+
+def test_cross_row_chunks_and_self(device, rng):
+    N, V, K = 11, 12, 24
+    perms = cyclic_group(V, [2, 4, 6])
+    A = sparse_histograms(rng, N, V, K)
+    B = sparse_histograms(rng, 6, V, K)
+    full = clock_match(A, perms, H_b=B, device=device)
+    for block in (1, 2, 5):
+        np.testing.assert_array_equal(clock_match(A, perms, H_b=B, device=device, block=block), full,
+                                      err_msg=f"block={block}")
+    # one set passed twice: every pair formed, the same numbers as the triangle kernel's
+    np.testing.assert_array_equal(clock_match(A, perms, H_b=A, device=device), clock_match(A, perms, device=device))
+
+
+def test_cross_empty_sets(device, rng):
+    perms = cyclic_group(4, [4])
+    A = sparse_histograms(rng, 3, 4, 5)
+    assert clock_match(A, perms, H_b=A[:0], device=device).shape == (3, 0)
+    assert clock_match(A[:0], perms, H_b=A, device=device).shape == (0, 3)
+    # no words: every view empty, every distance 0
+    np.testing.assert_array_equal(clock_match(np.zeros((2, 4, 0)), perms, H_b=np.zeros((3, 4, 0)),
+                                              device=device), np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("symmetries", [24, 48])
+def test_cmbof_distances_cross_is_block_of_stacked(device, rng, symmetries):
+    from canonforms.retrieval.cmbof import CMBOF, mirror_permutations
+    from canonforms.retrieval.views import rotation_permutations
+
+    nv = 66 if symmetries == 24 else 132
+    A = rng.integers(0, 3, size=(3, nv, 5)).astype(np.float32)
+    B = rng.integers(0, 3, size=(4, nv, 5)).astype(np.float32)
+    A[0, 5:40] = 0  # empty views
+    B[1] = 0  # a shape with no features
+    cm = CMBOF(symmetries=symmetries, device=device, progress=False)
+    D = cm.distances(A, B)
+    assert D.shape == (3, 4) and cm.timings_["match_pairs"] == 12
+    S = cm.distances(np.concatenate([A, B]))
+    np.testing.assert_allclose(D, S[:3, 3:], rtol=1e-7, atol=1e-7)
+    R = clock_match_reference(A[:, :66], rotation_permutations(), H_b=B[:, :66])
+    if symmetries == 48:
+        R = np.minimum(R, clock_match_reference(A, mirror_permutations(), H_b=B) / 2)
+    assert_close(D, R, f"CMBOF cross, {symmetries} symmetries")
 
 
 def test_view_distance_cases():
@@ -168,6 +262,11 @@ def test_view_blocks():
         (np.ones((2, 3, 4)), np.full((1, 3), 3), {}, "index views"),
         (np.ones((2, 3, 4)), np.zeros((1, 3)), {}, "integer"),
         (np.ones((2, 3, 4)), np.zeros((1, 3), int), {"block": 0}, "block"),
+        (np.ones((2, 3, 4)), np.zeros((1, 3), int), {"H_b": np.ones((2, 4, 4))}, "H_b has 4 views"),
+        (np.ones((2, 3, 4)), np.zeros((1, 3), int), {"H_b": np.ones((2, 3, 5))}, "H_b has 5 words"),
+        (np.ones((2, 3, 4)), np.zeros((1, 3), int), {"H_b": np.ones((3, 4))}, "H_b must be"),
+        (np.ones((2, 3, 4)), np.zeros((1, 3), int), {"H_b": -np.ones((2, 3, 4))}, "H_b must be non-negative"),
+        (np.ones((2, 3, 4)), np.zeros((1, 3), int), {"H_b": np.ones((2, 3, 4)), "block": 1.5}, "block"),
     ],
 )
 def test_bad_input(H, perms, kwargs, match):

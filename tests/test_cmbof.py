@@ -173,7 +173,7 @@ def test_distances_48_against_reference(rng):
     assert np.all(D <= D24 + 1e-4)
     # queries against a set: the off-diagonal block
     np.testing.assert_allclose(cm.distances(H[:2], H[2:]), D[:2, 2:], atol=1e-4)
-    assert cm.timings_["match_pairs"] == 25 and cm.timings_["match_per_pair"] > 0
+    assert cm.timings_["match_pairs"] == 2 * 3 and cm.timings_["match_per_pair"] > 0
 
 
 # ------------------------------------------------------------------ the whole pipeline

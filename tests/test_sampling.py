@@ -145,4 +145,7 @@ def test_propagation_solver_path(method, device):
     idx, D = farthest_point_sampling(V, F, 10, seed=2, method=method, device=device)
     Dfull = np.asarray(gs.distances(np.arange(len(V))), dtype=np.float64)
     np.testing.assert_array_equal(idx, brute_force_fps(Dfull, int(idx[0]), 10))
-    np.testing.assert_allclose(D, Dfull[idx], rtol=0, atol=1e-12 + 1e-6 * np.abs(Dfull).max())
+    # GPU schedules are not bit-reproducible (blocks race on their halos; each value is final
+    # only to the propagation's 1e-6 relative replacement threshold, compounded along a path)
+    tol = 1e-6 if not str(device).startswith("cuda") else 2e-5
+    np.testing.assert_allclose(D, Dfull[idx], rtol=0, atol=1e-12 + tol * np.abs(Dfull).max())
