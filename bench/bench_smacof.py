@@ -118,6 +118,8 @@ def main():
                     help="on a GPU, time every non-metric (form, isotonic) variant or only the default")
     ap.add_argument("--tag", default="", help="suffix for the result files (several runs on one device)")
     ap.add_argument("--large", action="store_true")
+    ap.add_argument("--accelerated", action="store_true",
+                    help="time accelerated MDS (10 and 20 landmarks) on a 10k-vertex mesh (also part of --large)")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     args = ap.parse_args()
 
@@ -251,16 +253,21 @@ def main():
             large[f"ls_mds_100_iter_n15000{tag16}_stress1"] = [float(np.sqrt(hist[-1, 0] / hist[-1, 1]))] * 3
             del op
         del D
+    if args.large or args.accelerated:
         from canonforms.canon import canonical_form
 
         m10 = tube_mesh(250, 40)  # 10,002 vertices
-        canonical_form(tube_mesh(30, 10), "accelerated_mds_10", device=args.device)
-        med, lo, hi, _ = timeit(lambda: canonical_form(m10, "accelerated_mds_10", device=args.device),
-                                args.repeat)
-        large[f"accelerated_mds_10_n{m10.n_vertices}_s"] = [med, lo, hi]
+        for meth in ("accelerated_mds_10", "accelerated_mds_20"):
+            canonical_form(tube_mesh(30, 10), meth, device=args.device)  # compile outside the timing
+            med, lo, hi, _ = timeit(lambda: canonical_form(m10, meth, device=args.device), max(args.repeat, 3))
+            large[f"{meth}_n{m10.n_vertices}_s"] = [med, lo, hi]
+    if args.large:
+        from canonforms.canon import canonical_form
+
         m15 = tube_mesh(375, 40)  # 15,002 vertices
         med, lo, hi, _ = timeit(lambda: canonical_form(m15, "classic_mds", device=args.device), 1)
         large[f"classic_mds_end_to_end_n{m15.n_vertices}_s"] = [med, lo, hi]
+    if large:
         print(json.dumps(large))
 
     out = Path(args.out)
