@@ -117,6 +117,17 @@ def canonical_form(mesh: Mesh, method: str, *, device=None, **params) -> Mesh:
                 f"{method} needs an edge-manifold mesh; {mesh.name or 'mesh'} has"
                 f" {report.n_nonmanifold_edges} non-manifold edge(s)"
             )
+    if method != "original" and mesh.n_faces:
+        # every face degenerate (e.g. all vertices at one point): no surface to measure distances on,
+        # and the methods would return a silent all-zero "canonical form"
+        from .tolerances import TOL
+
+        h = mesh.mean_edge_length
+        if not np.any(mesh.face_areas > TOL.degenerate_area * max(h * h, np.finfo(float).tiny)):
+            raise ValueError(
+                f"{method}: {mesh.name or 'mesh'} has no non-degenerate face (zero surface area);"
+                " nothing to canonicalise"
+            )
     full = dict(info.defaults)
     full.update(params)
     X = np.asarray(info.func(mesh, device=device, **params), dtype=np.float64)

@@ -315,3 +315,13 @@ def test_method_bad_parameters(poses):
         canonical_form(poses[0], "classic_mds", geodesic_method="exact")
     with pytest.raises(ValueError, match="simplify_to"):
         canonical_form(poses[0], "ls_mds", simplify_to=2)
+
+
+@pytest.mark.parametrize("method", MDS_METHODS + ["gps"])
+def test_zero_area_mesh_is_refused(method):
+    """All vertices at one point: a clear error, not an all-zero 'canonical form'."""
+    flat = Mesh(np.zeros((4, 3)), np.array([[0, 1, 2], [0, 2, 3]]), name="collapsed")
+    with pytest.raises(ValueError, match="zero surface area"):
+        canonical_form(flat, method, device=HOST)
+    # the original mesh is still its own (trivial) canonical form
+    np.testing.assert_array_equal(canonical_form(flat, "original").vertices, flat.vertices)
