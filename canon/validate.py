@@ -202,6 +202,18 @@ class MeshReport:
     def __str__(self) -> str:
         return self.summary()
 
+    def to_dict(self) -> dict:
+        """Counts and flags as plain Python values (JSON-serialisable; the index arrays left out)."""
+        keys = ("n_vertices", "n_faces", "n_edges", "n_boundary_loops", "n_components", "euler_characteristic",
+                "n_nonmanifold_edges", "n_nonmanifold_vertices", "n_boundary_edges", "n_degenerate_faces",
+                "n_duplicate_faces", "n_unreferenced_vertices", "is_edge_manifold", "is_manifold",
+                "is_watertight", "is_oriented", "is_connected", "is_clean")
+        out = {"name": self.name, "summary": self.summary()}
+        for k in keys:
+            v = getattr(self, k)
+            out[k] = bool(v) if isinstance(v, (bool, np.bool_)) else int(v)
+        return out
+
     # -- enforcement ----------------------------------------------------------
     def require(
         self,

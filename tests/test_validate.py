@@ -299,6 +299,17 @@ def test_summary_lists_every_problem():
     assert isinstance(s, str) and "\n" not in s
 
 
+def test_report_to_dict_is_json():
+    import json
+
+    V = np.vstack([OCTA_V, [[9.0, 9.0, 9.0]]])
+    F = np.vstack([OCTA_F, OCTA_F[:1], [[0, 0, 1]]])
+    r = validate_mesh(V, F)
+    d = json.loads(json.dumps(r.to_dict()))
+    assert d["n_unreferenced_vertices"] == 1 and d["n_duplicate_faces"] == 1 and d["n_degenerate_faces"] == 1
+    assert d["is_clean"] is False and d["n_vertices"] == 7 and d["summary"] == r.summary()
+
+
 def test_larger_mesh_is_clean_and_fast(rng):
     import time
 
