@@ -218,7 +218,11 @@ def main():
                 row["sklearn_metric_stress1"] = float(s1)
                 med, lo, hi, (_, s1) = timeit(lambda: sk_smacof(D, metric=False, **kw), 1)
                 row["sklearn_nonmetric_ms"] = 1e3 * med / it
+                if nm_it != it:
+                    # the check compares equal update counts (ours ran nm_it on a GPU)
+                    s1 = sk_smacof(D, metric=False, **dict(kw, max_iter=nm_it))[1]
                 row["sklearn_nonmetric_stress1"] = float(s1)
+                row["nonmetric_check_updates"] = nm_it
             ref = row.get("sklearn_metric_stress1", row["numpy_metric_stress1"])
             if abs(row["ours_metric_stress1"] - ref) > 1e-4 * ref:
                 # a failed check is reported loudly next to the time, and the run goes on

@@ -192,13 +192,13 @@ class GeodesicSolver:
     device : None or str
         ``"cpu"`` (Warp heap march; Warp runs a launch on one thread, so rows
         are split over ``os.cpu_count()`` concurrent launches), ``"cuda[:i]"``
-        (Warp, block fast iterative method: ``sweep``, or ``lanes`` on request), ``"opencl[:i]"`` (heap march, one work-item a source
+        (Warp, block fast iterative method: ``lanes``, ``sweep`` for small batches), ``"opencl[:i]"`` (heap march, one work-item a source
         row).  ``"heat"`` runs on the host whatever the device.
     schedule : {"auto", "march", "sweep", "lanes"}
         Propagation schedule (``"fmm"``/``"graph"``); ``auto`` picks
-        ``kernels.geodesic.CUDA_AUTO_SCHEDULE`` on CUDA (``sweep``, the one
-        measured on a GPU; ``lanes`` is opt-in until it has been) and ``march``
-        elsewhere.  All reach the same fixed point up to
+        ``kernels.geodesic.CUDA_AUTO_SCHEDULE`` on CUDA (``lanes``, the fastest
+        measured on a GPU, with ``sweep`` below ``LANES_MIN_ROWS`` rows) and
+        ``march`` elsewhere.  All reach the same fixed point up to
         ``tol.geodesic_rtol`` (see :mod:`canonforms.kernels.geodesic`).
     batch_size : int, optional
         Source rows propagated together; default fits the device budget

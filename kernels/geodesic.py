@@ -81,10 +81,12 @@ it drops by more than ``rtol`` relative, ``rtol`` = ``TOL.geodesic_rtol``):
     the two launches of a sweep are recorded once and replayed.  Measured on
     the Warp CPU (128 rows sourced as all pairs does, 10k-vertex sphere and
     tube, inner 2–4, delta 2): 48–78 sweeps and 6.7–8.7 triangle evaluations
-    per corner and row, where ``sweep`` needs 83–134 sweeps.  It has not run on
-    a GPU yet, so ``auto`` on CUDA still picks ``sweep`` (``CUDA_AUTO_SCHEDULE``);
-    with ``lanes`` chosen there, batches smaller than ``LANES_MIN_ROWS`` run
-    ``sweep`` (32 rows a warp would leave most of the GPU idle for a handful of rows).
+    per corner and row, where ``sweep`` needs 83–134 sweeps.  On an NVIDIA H200
+    all pairs took 118–122 ms of kernel time at n = 10k (``sweep``: 235–286 ms)
+    and 12.5–13.4 ms at n = 2–2.5k (17–21 ms), the same distances to 1e-6, so
+    ``auto`` on CUDA picks it (``CUDA_AUTO_SCHEDULE``); batches smaller than
+    ``LANES_MIN_ROWS`` run ``sweep`` (32 rows a warp leave most of the GPU idle
+    for a handful of rows; ``sweep`` was faster there on 2k-vertex meshes).
 
 All converge to the same fixed point up to ``rtol``-sized differences in the
 order of relaxation; ``march`` on Warp and on OpenCL run the same operations in
@@ -135,11 +137,13 @@ BLOCK = 32
 LANES = 32
 #: dirty ticks per sweep in the ``lanes`` schedule (bounds ``inner``)
 ITER = 64
-#: what schedule="auto" runs on CUDA: "sweep" (measured on an H100: all pairs at n = 10k in
-#: 0.24-0.34 s of kernel time) or "lanes" (designed to be several times faster, tested on the Warp
-#: CPU only so far: switch after bench/bench_geodesics.py has run it on a GPU)
-CUDA_AUTO_SCHEDULE = "sweep"
-#: with CUDA_AUTO_SCHEDULE = "lanes", batches of fewer rows run ``sweep`` (a guess; see the bench)
+#: what schedule="auto" runs on CUDA: "lanes" (NVIDIA H200, 2026-12-13, all n rows, kernel alone:
+#: 118-122 ms at n = 10k, 12.5-13.4 ms at n = 2-2.5k) rather than "sweep" (235-286 ms and
+#: 17-21 ms in the same run; bench/results/bench_geodesics_cuda_variants.md)
+CUDA_AUTO_SCHEDULE = "lanes"
+#: with CUDA_AUTO_SCHEDULE = "lanes", batches of fewer rows run ``sweep``: in the same H200 run
+#: sweep was faster below 2,048 rows on 2k-vertex meshes (4.1 vs 5.1 ms for 1 row, 5.7 vs 7.4 ms
+#: for 256) and about even on 10k-vertex ones; lanes won at 2,048 rows on every mesh
 LANES_MIN_ROWS = 1024
 _BIG = wp.constant(1.0e30)
 _HALF_BIG = wp.constant(0.5e30)
@@ -737,9 +741,8 @@ def _source_csr(groups) -> tuple[np.ndarray, np.ndarray]:
 
 
 #: per-schedule defaults of (inner, delta_edges): ``sweep`` 2/2 was the fastest of the grid
-#: measured on an H100 (bench/results/bench_geodesics_cuda.md); ``lanes`` 2/2 gave the fewest
-#: corner evaluations on the Warp CPU (its passes stop at local convergence, so ``inner`` is
-#: only a cap there; not yet timed on a GPU)
+#: measured on an H100 (bench/results/bench_geodesics_cuda.md); ``lanes`` 2/2 was the fastest
+#: of its grid on an H200 (1/2, 2/2, 4/2, 8/2, 4/1.5, 4/3, 8/4; bench_geodesics_cuda_variants.md)
 _SCHEDULE_DEFAULTS = {"march": (1, 1.0), "sweep": (2, 2.0), "lanes": (2, 2.0)}
 
 
@@ -751,9 +754,9 @@ class Propagator:
     topo : GeodesicTopology
     device : str or Device
     schedule : {"auto", "march", "sweep", "lanes"}
-        ``auto``: on CUDA ``CUDA_AUTO_SCHEDULE`` (``sweep`` until ``lanes``
-        has been measured on a GPU; with ``lanes``, batches of fewer than
-        ``LANES_MIN_ROWS`` rows run ``sweep``); ``march`` on the Warp CPU and
+        ``auto``: on CUDA ``CUDA_AUTO_SCHEDULE`` (``lanes``, the fastest
+        measured on a GPU; batches of fewer than ``LANES_MIN_ROWS`` rows run
+        ``sweep``); ``march`` on the Warp CPU and
         on OpenCL.  The OpenCL twin implements ``march`` only.  ``sweep`` (one
         lane a vertex, row-major ``(row, vertex)`` layout) is the earlier GPU
         schedule.
@@ -762,8 +765,8 @@ class Propagator:
     inner : int, optional
         ``sweep``: in-place iterations per visited block; ``lanes``: the cap on
         Gauss-Seidel passes per visited block (a lane stops at its first pass
-        without a change).  Default 2 for both (fewest corner evaluations on the
-        Warp CPU for ``lanes``; fastest measured on an H100 for ``sweep``).
+        without a change).  Default 2 for both (fastest measured on an H200 for
+        ``lanes``, on an H100 for ``sweep``).
     check_every : int
         Sweeps between host reads of the work-list length.
     delta_edges : float, optional

@@ -36,7 +36,9 @@ stress below ``1e-5`` for n up to a few thousand, on every backend.
 On the CPU Warp resolves the block to one thread, which then walks the whole
 row (same code, ``wp.block_dim() == 1``); Kahan compensation keeps that
 single long sum accurate.  ``D`` may be stored as float16 (scaled by its
-maximum) on Warp devices: half the bytes of the bandwidth-bound GPU pass.
+maximum) on Warp devices: half the bytes a pass (on an NVIDIA H200 it made
+no difference at n = 15,000, 1.73 vs 1.77 ms a pass: the pass is not
+bandwidth-bound there, it reaches about 0.5 TB/s of the card's 4.8).
 
 Non-metric SMACOF
 -----------------
@@ -1318,13 +1320,15 @@ class NonmetricOperator:
     max_iter : int
         Largest number of updates a :meth:`run` may take.
     form : {"pairs", "matrix"}, optional
-        ``"pairs"`` (Warp only, the default on the Warp CPU): the Guttman
+        ``"pairs"`` (Warp only, the default on Warp devices): the Guttman
         transform runs over the sorted pair list itself -- each pair adds
         ``dhat / d (x_i - x_j)`` to rows ``i`` and ``j`` (float64
         accumulators; atomics on CUDA) -- so no ``n x n`` matrix is kept.
-        On CUDA it gave wrong, run-dependent Stress-1 (1-3% high at n = 2000
-        on an H200) and is not the default there.
-        ``"matrix"`` (the default on CUDA and OpenCL; OpenCL 1.2 has no float atomics):
+        On an H200 it gave the matrix form's Stress-1 to 1e-9 relative and
+        scikit-learn's to 1e-4 at equal update counts (n = 400-10,000), two
+        runs alike, in the same time (75 / 527 / 1233 ms an update at
+        n = 2k / 5k / 10k with host isotonic regression; matrix 78 / 558 / 1199).
+        ``"matrix"`` (the default on OpenCL, which has no float atomics):
         the disparities are scattered into an ``n x n`` float32 matrix that
         the dense Guttman kernel streams.
     isotonic : {"device", "host"}, optional
@@ -1376,11 +1380,11 @@ class NonmetricOperator:
             raise ValueError(f"max_iter must be >= 0, got {max_iter}")
         self.max_iter = int(max_iter)
         if form is None:
-            # On an H200 the pair-list form gave Stress-1 1-3% above scikit-learn's, differing
-            # between runs (n = 2000, host isotonic), while the dense Guttman kernel behind
-            # "matrix" matched scikit-learn in the metric check of the same run: GPUs use the
-            # matrix form until bench/diag_nonmetric.py shows the pair-list form right there.
-            form = "pairs" if self.device.is_warp and self.device.is_cpu else "matrix"
+            # Warp: the pair list (no n x n disparity matrix; same results and speed as the
+            # matrix form on an H200, bench/results/bench_smacof_cuda0.md).  An earlier note
+            # of a CUDA defect here was the bench comparing 2 of our updates with 20 of
+            # scikit-learn's; bench/diag_nonmetric.py at equal counts showed every variant right.
+            form = "pairs" if self.device.is_warp else "matrix"
         if form not in ("pairs", "matrix"):
             raise ValueError(f"form must be 'pairs' or 'matrix', got {form!r}")
         if form == "pairs" and not self.device.is_warp:

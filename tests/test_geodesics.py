@@ -178,7 +178,7 @@ def test_multi_source_is_minimum(device):
     np.testing.assert_allclose(Gm, np.stack([Gs[:3].min(0), Gs[3], Gs[4:6].min(0)]), rtol=1e-6)
     # a (k, g) array means k groups of g
     Da = geodesic_distances(V, F, np.array([[0, 40], [100, 5]]), device=device)
-    np.testing.assert_allclose(Da, np.stack([single[:2].min(0), single[2:4].min(0)]))
+    assert_same(Da, np.stack([single[:2].min(0), single[2:4].min(0)]), solver.deterministic, "(k, g) groups")
 
 
 def test_disconnected_mesh_is_infinite_across(device):
