@@ -154,7 +154,7 @@ class CMBOF:
         Poses of the shapes of the last :meth:`transform` / :meth:`fit`.
     timings_ : dict
         Per-mesh seconds (lists, one entry per mesh of the last call):
-        ``"pose"``, ``"render"``, ``"sift"`` (rendered views), ``"sift_mirror"``
+        ``"pose"``, ``"render"`` (the views on ``device``, back on the host as 8-bit images), ``"sift"`` (rendered views), ``"sift_mirror"``
         (mirrored views: the bin permutation, or the second SIFT run with
         ``"recompute"``; 0 unless ``symmetries=48``), ``"histogram"`` (all
         views), ``"descriptor"`` (their sum), and ``"cpu_<stage>"``: the
