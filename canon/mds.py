@@ -112,18 +112,36 @@ def _fix_signs(X):
     return X * s
 
 
-def classical_scaling(D, n_components: int = 3, *, squared: bool = False, tol: Tolerances = TOL):
+def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device=None, solver: str = "auto",
+                      max_iter: int = 500, tol: Tolerances = TOL):
     """Classical (Torgerson-Gower) scaling of a dissimilarity matrix.
 
     Parameters
     ----------
-    D : (n, n) float array
-        Symmetric dissimilarities with a zero diagonal (squared ones if ``squared``).
+    D : (n, n) float array or warp.array2d of float32
+        Symmetric dissimilarities with a zero diagonal (squared ones if
+        ``squared``).  A ``warp.array`` (e.g. from
+        ``geodesic_distances(..., dtype=np.float32, out="warp")``) stays on
+        its device and is not modified.
     n_components : int
         Embedding dimension ``k``.
     squared : bool
         Whether ``D`` already holds squared dissimilarities.
+    device : None or str
+        Where the device solver runs (see
+        :func:`canonforms.kernels.resolve_device`); None follows ``D``.
+    solver : {"auto", "subspace", "eigsh"}
+        ``"eigsh"``: the host path (dense ``eigh`` for n <= 500, else scipy
+        ``eigsh``).  ``"subspace"``: block subspace iteration with ``D2``
+        resident on ``device`` (any device, the Warp CPU included).
+        ``"auto"``: ``"subspace"`` when ``device`` (or the device of a
+        ``warp.array`` ``D``) is a CUDA or OpenCL device, else ``"eigsh"``;
+        ``device=None`` with a numpy ``D`` is always the host path.
+    max_iter : int
+        Subspace solver only: largest number of iterations (one pass over
+        ``D2`` each) before :class:`RuntimeError` is raised.
     tol : Tolerances
+        ``tol.subspace_rtol`` is the subspace solver's residual tolerance.
 
     Returns
     -------
@@ -132,15 +150,55 @@ def classical_scaling(D, n_components: int = 3, *, squared: bool = False, tol: T
         ``B = -1/2 J D2 J`` (``J = I - 11^T / n``).  Columns with a
         non-positive eigenvalue (a matrix far from Euclidean) are zero.
 
+    Raises
+    ------
+    ValueError
+        ``D`` is not a valid dissimilarity matrix, or an unknown ``solver``.
+    RuntimeError
+        The subspace solver did not reach its tolerance within ``max_iter``.
+
     Notes
     -----
-    ``scipy.sparse.linalg.eigsh`` (which="LA") on the operator ``v -> J D2 J v``
-    for ``n > 500``, a dense ``numpy.linalg.eigh`` below.  The paper writes
-    four eigenpairs and drops the first; the three largest positive ones of
-    the double-centred matrix are the same subspace.  Signs are fixed so that
-    each column's largest-magnitude entry is positive.  A float32 ``D`` is
-    squared and multiplied in float32 (half the memory, about 1e-6 relative).
+    Host path: ``scipy.sparse.linalg.eigsh`` (which="LA") on the operator
+    ``v -> J D2 J v`` for ``n > 500``, a dense ``numpy.linalg.eigh`` below.
+    The paper writes four eigenpairs and drops the first; the three largest
+    positive ones of the double-centred matrix are the same subspace.  Signs
+    are fixed so that each column's largest-magnitude entry is positive.  A
+    float32 ``D`` is squared and multiplied in float32 (half the memory,
+    about 1e-6 relative).
+
+    Subspace path (:func:`_subspace_top`): ``D`` is uploaded once as float32
+    (a float32 ``warp.array`` is used as it is), squared on the device
+    (:class:`canonforms.kernels.dense.DeviceMatrix`), and only ``(n, p)``
+    blocks cross to the host: each iteration applies ``B`` to a block of
+    ``p = k + 5`` orthonormal vectors (``J`` on the host in float64, one
+    device pass ``D2 @ (J V)`` in compensated float32), then Rayleigh-Ritz on
+    the ``p x p`` projection and a float64 QR on the host.  It stops when
+    every wanted Ritz pair has ``||B v - theta v|| <= tol.subspace_rtol *
+    |theta_1|`` (1e-6, about the float32 rounding of ``D2`` itself), which
+    bounds each eigenvalue's error by that amount and each eigenvector's
+    (or, for close eigenvalues, the subspace's) angle by it divided by the
+    gap to the rest of the spectrum.  The result equals the host path to
+    that tolerance (tests/test_dense.py).  A warp ``D`` is checked on the
+    device for NaN/inf, negative entries and a non-zero diagonal; its
+    symmetry is the caller's to ensure (``geodesic_distances`` symmetrises).
     """
+    if solver not in ("auto", "subspace", "eigsh"):
+        raise ValueError(f"solver must be 'auto', 'subspace' or 'eigsh', got {solver!r}")
+    is_warp = _is_warp_array(D)
+    if solver == "auto":
+        solver = "eigsh"
+        if device is not None or is_warp:
+            from ..kernels.device import resolve_device
+
+            dev = resolve_device(device, like=D)
+            if not (dev.is_warp and dev.name == "cpu"):
+                solver = "subspace"
+    if solver == "subspace":
+        return _classical_scaling_device(D, n_components, squared=squared, device=device,
+                                         max_iter=max_iter, tol=tol)
+    if is_warp:
+        D = D.numpy()
     D = _as_dissimilarities(D, tol=tol)
     n = D.shape[0]
     k = _check_n_components(n_components, n)
@@ -165,6 +223,121 @@ def classical_scaling(D, n_components: int = 3, *, squared: bool = False, tol: T
         w, V = _top_eigh(apply, n, k, np.float64)
     X = V * np.sqrt(np.clip(w, 0.0, None))[None, :]
     return _fix_signs(X)
+
+
+def _is_warp_array(D) -> bool:
+    # only look if Warp is already imported: a numpy caller must not pay for importing it
+    import sys
+
+    wp = sys.modules.get("warp")
+    return wp is not None and isinstance(D, wp.array)
+
+
+#: extra vectors in the subspace block beyond the k wanted (faster convergence, safety against
+#: large negative eigenvalues of non-Euclidean B taking slots)
+_SUBSPACE_EXTRA = 5
+
+
+def _classical_scaling_device(D, n_components, *, squared, device, max_iter, tol):
+    """Classical scaling with ``D2`` resident on a device: see :func:`classical_scaling`."""
+    from ..kernels.dense import DeviceMatrix
+
+    if _is_warp_array(D):
+        M = DeviceMatrix(D, device=device)
+        if M.shape[0] != M.shape[1]:
+            raise ValueError(f"dissimilarities D must be a square (n, n) matrix, got shape {M.shape}")
+    else:
+        M = DeviceMatrix(_as_dissimilarities(D, tol=tol), device=device)
+    n = M.shape[0]
+    if n < 2:
+        raise ValueError(f"dissimilarities D needs at least 2 points, got n = {n}")
+    k = _check_n_components(n_components, n)
+    if not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
+    if not squared:
+        # square on the device (in place only when the buffer is ours), checking the entries on the way
+        M2, n_bad, diag = M.square_()
+    elif not M.owned:
+        # a caller's squared warp matrix: the squaring pass into a scratch copy only checks its entries
+        _, n_bad, diag = M.square_(in_place=False)
+        M2, diag = M, float(np.sqrt(diag))
+    else:
+        M2, n_bad, diag = M, 0, 0.0  # a host array: _as_dissimilarities checked it
+    if n_bad:
+        raise ValueError(f"dissimilarities D has {n_bad} NaN/inf/negative entries"
+                         " (disconnected mesh? use canonforms.canon.geodesics.finite_distances)")
+    # the RMS dissimilarity (<= max D, so this diagonal test is no looser than the host one)
+    rms = float(np.sqrt(max(M2.matmul(np.ones(n)).sum() / n / n, 0.0)))
+    if diag > tol.symmetric_rel * rms:
+        raise ValueError(f"dissimilarities D must have a zero diagonal, got max |D_ii| = {diag:.3g}"
+                         f" (RMS dissimilarity {rms:.3g})")
+
+    def apply(V):
+        C = V - V.mean(axis=0)
+        Y = M2.matmul(C)
+        return -0.5 * (Y - Y.mean(axis=0))
+
+    p = min(n, k + _SUBSPACE_EXTRA)
+    if p >= n - 1:
+        # tiny problem: the block would be the whole space; form B from n products
+        B = apply(np.eye(n))
+        w, V = np.linalg.eigh(0.5 * (B + B.T))
+        w, V = w[::-1][:k], V[:, ::-1][:, :k]
+    else:
+        w, V, _ = _subspace_top(apply, n, k, p, rtol=tol.subspace_rtol, max_iter=int(max_iter))
+    X = V * np.sqrt(np.clip(w, 0.0, None))[None, :]
+    return _fix_signs(X)
+
+
+def _subspace_top(apply, n, k, p, *, rtol, max_iter, seed=0):
+    """The ``k`` algebraically largest eigenpairs of a symmetric operator by block subspace iteration.
+
+    Parameters
+    ----------
+    apply : callable
+        ``apply(V (n, p) float64) -> (n, p) float64``, the operator applied to a block.
+    n, k, p : int
+        Order, wanted pairs, block size (``k < p < n``).
+    rtol : float
+        Stop when every wanted Ritz pair has ``||A v - theta v|| <= rtol * max |theta|``.
+    max_iter : int
+    seed : int
+        Seeds the (fixed, hence deterministic) random start block.
+
+    Returns
+    -------
+    w : (k,) float64, descending
+    V : (n, k) float64, orthonormal columns
+    n_iter : int
+        Operator applications made.
+
+    Raises
+    ------
+    RuntimeError
+        Not converged within ``max_iter``: the largest relative residual is reported.
+    """
+    V = np.random.default_rng(seed).standard_normal((n, p))
+    V, _ = np.linalg.qr(V)
+    worst = np.inf
+    for it in range(1, max_iter + 1):
+        W = apply(V)  # (n, p), one pass over the device matrix
+        H = V.T @ W
+        theta, S = np.linalg.eigh(0.5 * (H + H.T))
+        order = np.argsort(theta)[::-1]
+        theta, S = theta[order], S[:, order]
+        Vr = V @ S
+        Wr = W @ S
+        res = np.linalg.norm(Wr[:, :k] - Vr[:, :k] * theta[None, :k], axis=0)
+        ref = float(np.abs(theta).max())
+        worst = float(res.max() / ref) if ref > 0 else 0.0
+        if worst <= rtol:
+            return theta[:k], Vr[:, :k], it
+        # next block: the Ritz-rotated product, re-orthonormalised in float64
+        V, _ = np.linalg.qr(Wr)
+    raise RuntimeError(
+        f"classical scaling (subspace iteration) did not converge in {max_iter} iterations:"
+        f" largest relative Ritz residual {worst:.3g} > {rtol:.3g}; raise max_iter or use solver='eigsh'"
+    )
 
 
 # ----------------------------------------------------------------------------- SMACOF

@@ -23,6 +23,8 @@ class Tolerances:
     geodesic_rtol: float = 1e-6
     #: MDS inputs: largest |D - D.T| and |D_ii|, relative to max |D|, accepted as symmetric / zero
     symmetric_rel: float = 1e-6
+    #: device classical scaling: stop when every wanted Ritz residual ||B v - lambda v|| <= this * |lambda_1|
+    subspace_rtol: float = 1e-6
 
 
 TOL = Tolerances()

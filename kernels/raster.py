@@ -298,6 +298,18 @@ def _raster_kernel(
         _raster_triangle(P, F, view, t, res, min_area, depth)
 
 
+@wp.kernel
+def _to_uint8_kernel(depth: wp.array(dtype=wp.float32), img: wp.array(dtype=wp.uint8)):
+    # the 8-bit image SIFT runs on (retrieval.features.depth_to_uint8): near bright,
+    # round(255 (1 - d)) half to even, clipped to [1, 255] on the surface, background 0
+    i = wp.tid()
+    d = depth[i]
+    v = int(0)
+    if d < 1.0:
+        v = int(wp.clamp(wp.rint(255.0 * (1.0 - d)), 1.0, 255.0))
+    img[i] = wp.uint8(v)
+
+
 # ----------------------------------------------------------------------------- host side
 
 def view_basis(directions, up=None) -> np.ndarray:
@@ -390,7 +402,7 @@ def _check_resolution(resolution):
     return int(resolution)
 
 
-def render_depth(V, F, directions, *, resolution=256, device=None, up=None) -> np.ndarray:
+def render_depth(V, F, directions, *, resolution=256, device=None, up=None, as_uint8=False) -> np.ndarray:
     """Orthographic depth images of a mesh from ``k`` directions, all in one launch.
 
     Parameters
@@ -409,10 +421,16 @@ def render_depth(V, F, directions, *, resolution=256, device=None, up=None) -> n
         :mod:`canonforms.kernels.device`.
     up : (k, 3) or (3,) float, optional
         Per-view up hints (see :func:`view_basis`).
+    as_uint8 : bool
+        Return the 8-bit images CM-BOF's SIFT runs on instead, converted on
+        the device (a quarter of the bytes to copy back): exactly
+        :func:`canonforms.retrieval.features.depth_to_uint8` of the depth
+        images (``round(255 (1 - depth))`` half to even, clipped to
+        ``[1, 255]`` on the surface, background 0).
 
     Returns
     -------
-    depth : (k, resolution, resolution) float32
+    depth : (k, resolution, resolution) float32, or uint8 with ``as_uint8``
         ``(1 - p . d) / 2`` of the nearest surface point, 1.0 for background;
         row 0 is the top of the image (largest ``w``), column 0 its left
         (smallest ``u``).  Conventions are in the module docstring.
@@ -423,13 +441,13 @@ def render_depth(V, F, directions, *, resolution=256, device=None, up=None) -> n
     dev = resolve_device(device)
     k, m = B.shape[0], F.shape[0]
     if k == 0 or m == 0:
-        return np.ones((k, res, res), np.float32)
+        return np.zeros((k, res, res), np.uint8) if as_uint8 else np.ones((k, res, res), np.float32)
     if dev.is_warp:
-        return _render_warp(V, F, B, res, dev)
-    return _render_opencl(V, F, B, res, dev)
+        return _render_warp(V, F, B, res, dev, as_uint8=as_uint8)
+    return _render_opencl(V, F, B, res, dev, as_uint8=as_uint8)
 
 
-def _render_warp(V, F, B, res: int, dev: Device, per_thread: int | None = None) -> np.ndarray:
+def _render_warp(V, F, B, res: int, dev: Device, per_thread: int | None = None, as_uint8=False) -> np.ndarray:
     name = dev.warp_name
     k, m = B.shape[0], F.shape[0]
     Vw = wp.array(V.astype(np.float32), dtype=wp.vec3, device=name)
@@ -447,21 +465,48 @@ def _render_warp(V, F, B, res: int, dev: Device, per_thread: int | None = None) 
         inputs=[P, Fw, res, float(DEGENERATE_AREA_PX2), per_thread, depth],
         device=name,
     )
+    if as_uint8:
+        img = wp.empty((k, res, res), dtype=wp.uint8, device=name)
+        wp.launch(_to_uint8_kernel, dim=k * res * res, inputs=[depth.flatten(), img.flatten()], device=name)
+        return img.numpy()
     return depth.numpy()
+
+
+def _uint8_on_device(depth, device=None) -> np.ndarray:
+    """The device conversion of ``render_depth(..., as_uint8=True)`` applied to given depths (tests)."""
+    D = np.ascontiguousarray(depth, np.float32)
+    dev = resolve_device(device)
+    if dev.is_warp:
+        img = wp.empty(D.size, dtype=wp.uint8, device=dev.warp_name)
+        wp.launch(_to_uint8_kernel, dim=D.size, inputs=[wp.array(D.ravel(), dtype=wp.float32, device=dev.warp_name),
+                                                        img], device=dev.warp_name)
+        return img.numpy().reshape(D.shape)
+    import pyopencl as cl
+
+    ctx, queue, _ = opencl_context(dev.index)
+    _, to_uint8 = _opencl_kernel(dev.index)
+    out = np.empty(D.shape, np.uint8)
+    Db = cl.Buffer(ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=D)
+    Ib = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, size=max(1, out.nbytes))
+    to_uint8(queue, (D.size,), None, Db, Ib)
+    cl.enqueue_copy(queue, out, Ib)
+    queue.finish()
+    return out
 
 
 @functools.lru_cache(maxsize=None)
 def _opencl_kernel(index: int):
     import pyopencl as cl
 
-    return cl.Kernel(opencl_program(index, "raster.cl"), "raster_depth")
+    prg = opencl_program(index, "raster.cl")
+    return cl.Kernel(prg, "raster_depth"), cl.Kernel(prg, "depth_to_uint8")
 
 
-def _render_opencl(V, F, B, res: int, dev: Device) -> np.ndarray:
+def _render_opencl(V, F, B, res: int, dev: Device, as_uint8=False) -> np.ndarray:
     import pyopencl as cl
 
     ctx, queue, _ = opencl_context(dev.index)
-    kernel = _opencl_kernel(dev.index)
+    kernel, to_uint8 = _opencl_kernel(dev.index)
     k, m = B.shape[0], F.shape[0]
     mf = cl.mem_flags
     Vb = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(V, np.float32))
@@ -473,6 +518,13 @@ def _render_opencl(V, F, B, res: int, dev: Device) -> np.ndarray:
         queue, (m, k), None, Vb, Fb, Bb, np.int32(m), np.int32(res),
         np.float32(DEGENERATE_AREA_PX2), Db,
     )
+    if as_uint8:
+        img = np.empty((k, res, res), np.uint8)
+        Ib = cl.Buffer(ctx, mf.WRITE_ONLY, size=img.nbytes)
+        to_uint8(queue, (img.size,), None, Db, Ib)
+        cl.enqueue_copy(queue, img, Ib)
+        queue.finish()
+        return img
     cl.enqueue_copy(queue, out, Db)
     queue.finish()
     return out

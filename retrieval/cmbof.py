@@ -55,6 +55,7 @@ resampling noise between equivalent poses.
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Sequence
 
@@ -133,7 +134,7 @@ class CMBOF:
     progress : bool
         Show tqdm progress bars.
     n_jobs : int, optional
-        Threads for SIFT over the views of a shape (default: the CPU cores).
+        SIFT threads (default: the CPU cores, one fewer with ``pipeline``).
     mirror_features : {"recompute", "permute"}
         How ``symmetries=48`` describes the mirrored views.  ``"recompute"``
         (default) runs OpenCV SIFT again on the mirrored images.
@@ -244,7 +245,7 @@ class CMBOF:
 
         from canonforms.kernels.raster import render_depth
 
-        from .features import SiftWorkers, depth_to_uint8
+        from .features import SiftWorkers
 
         dirs, up = view_directions(), view_frames()[:, 1]
         n = len(meshes)
@@ -275,8 +276,12 @@ class CMBOF:
                 cpu["cpu_sift_mirror"][i] = time.process_time() - c0
 
         t_start = time.perf_counter()
+        n_jobs = self.n_jobs
+        if n_jobs is None:
+            # pipelined, this thread poses and renders meanwhile: leave it a core
+            n_jobs = max(1, (os.cpu_count() or 1) - (1 if self.pipeline else 0))
         with SiftWorkers(max_features=self.max_features_per_view, sift_params=self.sift_params,
-                         n_jobs=self.n_jobs) as workers:
+                         n_jobs=n_jobs) as workers:
             for i, mesh in enumerate(self._bar(meshes, "CM-BOF views", n)):
                 c0 = time.process_time()
                 t0 = time.perf_counter()
@@ -285,8 +290,9 @@ class CMBOF:
                     device=self.device, random_state=self.random_state,
                 )
                 t1, c1 = time.perf_counter(), time.process_time()
-                depth = render_depth(posed.V, posed.F, dirs, resolution=self.resolution, device=self.device, up=up)
-                imgs = depth_to_uint8(depth)
+                # the 8-bit images are made on the device: a quarter of the bytes come back
+                imgs = render_depth(posed.V, posed.F, dirs, resolution=self.resolution, device=self.device, up=up,
+                                    as_uint8=True)
                 t2, c2 = time.perf_counter(), time.process_time()
                 tim["pose"][i], tim["render"][i] = t1 - t0, t2 - t1
                 cpu["cpu_pose"][i], cpu["cpu_render"][i] = c1 - c0, c2 - c1

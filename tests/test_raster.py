@@ -288,3 +288,29 @@ def test_bad_input(kwargs, match):
     V, F, D = args.pop("V"), args.pop("F"), args.pop("directions")
     with pytest.raises(ValueError, match=match):
         render_depth(V, F, D, device="cpu", **args)
+
+
+def test_uint8_images_equal_host_conversion(device, rng):
+    """as_uint8 converts on the device exactly as retrieval.features.depth_to_uint8 does."""
+    from canonforms.retrieval.features import depth_to_uint8
+
+    V, F = bumpy_sphere(rng, level=2)
+    dirs = random_directions(rng, 5)
+    depth = render_depth(V, F, dirs, resolution=63, device=device)
+    img = render_depth(V, F, dirs, resolution=63, device=device, as_uint8=True)
+    assert img.dtype == np.uint8 and img.shape == depth.shape
+    np.testing.assert_array_equal(img, depth_to_uint8(depth))
+    assert img[depth == 1.0].max() == 0 and img[depth < 1.0].min() >= 1
+    # the conversion alone on crafted depths: every grey level, values whose 255 (1 - d) is
+    # a half-integer in float32 (rounded half to even, like numpy.rint), background, near-1
+    from canonforms.kernels.raster import _uint8_on_device
+
+    half = (1.0 - (np.arange(256) + 0.5) / 255.0).astype(np.float32)
+    d = np.concatenate([np.linspace(0.0, 1.0, 4097, dtype=np.float32), half,
+                        np.nextafter(half, np.float32(0)), [1.0, 0.999999, 0.0]]).astype(np.float32)
+    ref = depth_to_uint8(d[None])
+    assert ref.min() == 0 and ref.max() == 255
+    np.testing.assert_array_equal(_uint8_on_device(d[None], device), ref)
+    # empty mesh: all background
+    e = render_depth(V, F[:0], dirs[:2], resolution=8, device=device, as_uint8=True)
+    assert e.dtype == np.uint8 and not e.any()

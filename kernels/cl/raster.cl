@@ -133,3 +133,15 @@ __kernel void raster_depth(__global const float* V,     // (n, 3)
         }
     }
 }
+
+// The 8-bit image SIFT runs on (retrieval/features.py depth_to_uint8; twin of
+// kernels/raster.py::_to_uint8_kernel): near bright, round(255 (1 - d)) half to even,
+// clipped to [1, 255] on the surface, background 0.
+__kernel void depth_to_uint8(__global const float* depth, __global uchar* img)
+{
+    const size_t i = get_global_id(0);
+    const float d = depth[i];
+    uchar v = 0;
+    if (d < 1.0f) v = (uchar)clamp(rint(255.0f * (1.0f - d)), 1.0f, 255.0f);
+    img[i] = v;
+}
