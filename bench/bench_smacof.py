@@ -256,6 +256,25 @@ def main():
             large[f"ls_mds_100_iter_n15000{tag16}_s"] = [med, lo, hi]
             large[f"ls_mds_100_iter_n15000{tag16}_stress1"] = [float(np.sqrt(hist[-1, 0] / hist[-1, 1]))] * 3
             del op
+        if dev.is_warp:
+            # classical scaling alone with D already on the device (the classic_mds GPU path), vs host eigsh
+            from canonforms.canon.mds import classical_scaling
+
+            Dw = warp.array(D.astype(np.float32), dtype=warp.float32, device=dev.name)
+            Xd = classical_scaling(Dw, 3, device=dev.name, solver="subspace")  # compiles the kernels
+            med, lo, hi, Xd = timeit(lambda: classical_scaling(Dw, 3, device=dev.name, solver="subspace"),
+                                     args.repeat)
+            large["classical_scaling_device_n15000_s"] = [med, lo, hi]
+            t0 = time.perf_counter()
+            Xh = classical_scaling(D, 3, solver="eigsh")
+            th = time.perf_counter() - t0
+            large["classical_scaling_host_eigsh_n15000_s"] = [th] * 3
+            large["classical_scaling_device_n15000_speedup_vs_eigsh"] = [th / med] * 3
+            # the three top eigenvalues of isotropic points are nearly equal: compare up to a rotation
+            U, _, Vt = np.linalg.svd(Xd.T @ Xh)
+            large["classical_scaling_device_n15000_procrustes_rel"] = [float(
+                np.linalg.norm(Xd @ (U @ Vt) - Xh) / np.linalg.norm(Xh))] * 3
+            del Dw
         del D
     if args.large or args.accelerated:
         from canonforms.canon import canonical_form

@@ -55,7 +55,6 @@ resampling noise between equivalent poses.
 
 from __future__ import annotations
 
-import os
 import time
 from typing import Sequence
 
@@ -134,7 +133,7 @@ class CMBOF:
     progress : bool
         Show tqdm progress bars.
     n_jobs : int, optional
-        SIFT threads (default: the CPU cores, one fewer with ``pipeline``).
+        SIFT threads (default: the CPU cores).
     mirror_features : {"recompute", "permute"}
         How ``symmetries=48`` describes the mirrored views.  ``"recompute"``
         (default) runs OpenCV SIFT again on the mirrored images.
@@ -276,12 +275,8 @@ class CMBOF:
                 cpu["cpu_sift_mirror"][i] = time.process_time() - c0
 
         t_start = time.perf_counter()
-        n_jobs = self.n_jobs
-        if n_jobs is None:
-            # pipelined, this thread poses and renders meanwhile: leave it a core
-            n_jobs = max(1, (os.cpu_count() or 1) - (1 if self.pipeline else 0))
         with SiftWorkers(max_features=self.max_features_per_view, sift_params=self.sift_params,
-                         n_jobs=n_jobs) as workers:
+                         n_jobs=self.n_jobs) as workers:
             for i, mesh in enumerate(self._bar(meshes, "CM-BOF views", n)):
                 c0 = time.process_time()
                 t0 = time.perf_counter()

@@ -80,6 +80,16 @@ def _all_pairs(V, F, geodesic_method, device):
     return D
 
 
+def _connected(V, F) -> bool:
+    from scipy.sparse.csgraph import connected_components
+
+    from ..operators import edge_adjacency
+
+    # isolated vertices (in no face) count as components of their own, as in the geodesics
+    n_comp, _ = connected_components(edge_adjacency(V, F), directed=False)
+    return n_comp == 1
+
+
 @register("classic_mds", label="Classic MDS")
 def classic_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", simplify_to=None):
     """All-pairs geodesics + classical scaling (Elad & Kimmel 2003).
@@ -88,15 +98,30 @@ def classic_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", simpli
     ----------
     mesh : Mesh
     device : None or str
-        Geodesics run there; the eigensolver (scipy eigsh) on the host.
+        Geodesics run there.  On a GPU (CUDA: ``"fmm"``/``"graph"`` geodesics
+        of a connected mesh) the float32 distance matrix stays on the device
+        and classical scaling runs there too (block subspace iteration, see
+        :func:`canonforms.canon.mds.classical_scaling`); otherwise (host
+        devices, OpenCL, ``"heat"``, disconnected meshes) the matrix comes to
+        the host and the eigensolver is scipy eigsh.
     geodesic_method : {"fmm", "heat", "graph"}
     simplify_to : int, optional
         Compute on a simplification to about this many vertices (the paper used 2,000).
     """
     _check_common(geodesic_method, simplify_to)
+    from ...kernels.device import resolve_device
     from ..mds import classical_scaling
 
+    dev = resolve_device(device)
+
     def embed(V, F):
+        if dev.is_warp and not dev.is_cpu and geodesic_method != "heat" and _connected(V, F):
+            from ..geodesics import geodesic_distances
+
+            # a connected mesh has no inf to replace (finite_distances is the identity): keep D on the GPU
+            D = geodesic_distances(V, F, method=geodesic_method, device=dev.name, dtype=np.float32,
+                                   out="warp")
+            return classical_scaling(D, 3, device=dev.name, solver="subspace")
         return classical_scaling(_all_pairs(V, F, geodesic_method, device), 3)
 
     return _with_simplification(mesh, simplify_to, embed)
