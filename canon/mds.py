@@ -373,7 +373,7 @@ class SmacofResult:
     converged_: bool
 
 
-def _initial_configuration(D, init, n, n_components, random_state, tol):
+def _initial_configuration(D, init, n, n_components, random_state, tol, device=None):
     if init is None:
         # scikit-learn's random start: uniform in the unit cube
         rs = random_state if isinstance(random_state, np.random.RandomState) else np.random.RandomState(random_state)
@@ -381,7 +381,12 @@ def _initial_configuration(D, init, n, n_components, random_state, tol):
     if isinstance(init, str):
         if init != "classical":
             raise ValueError(f"init must be None, 'classical' or an (n, k) array, got {init!r}")
-        return classical_scaling(D, n_components, tol=tol)
+        # on a GPU the classical start runs there too (D is uploaded for the Guttman passes anyway);
+        # on host devices it stays the host eigsh path
+        from ..kernels.device import resolve_device
+
+        on_gpu = device is not None and not resolve_device(device).is_cpu
+        return classical_scaling(D, n_components, device=device if on_gpu else None, tol=tol)
     X0 = np.asarray(init, dtype=np.float64)
     if X0.ndim != 2 or X0.shape[0] != n:
         raise ValueError(f"init must be ({n}, n_components), got shape {X0.shape}")
@@ -414,7 +419,8 @@ def smacof(D, *, n_components: int = 3, metric: bool = True, init=None, weights=
         Metric (least-squares) MDS, or Kruskal's non-metric MDS.
     init : None, "classical" or (n, n_components) array
         None: uniform random in the unit cube (scikit-learn's start, drawn
-        from ``random_state``); "classical": :func:`classical_scaling`.
+        from ``random_state``); "classical": :func:`classical_scaling` (its
+        device subspace solver when ``device`` is a GPU, else the host path).
     weights : (n, n) float array, optional
         Symmetric non-negative weights (metric MDS only); None for unit weights.
     max_iter : int
@@ -482,7 +488,7 @@ def smacof(D, *, n_components: int = 3, metric: bool = True, init=None, weights=
     if k > 3:
         raise ValueError(f"smacof embeds in at most 3 dimensions, got n_components = {k}")
     if X0 is None:
-        X0 = _initial_configuration(D, init, n, k, random_state, tol)
+        X0 = _initial_configuration(D, init, n, k, random_state, tol, device)
     if weights is not None and not metric:
         raise ValueError("weights are supported for metric MDS only")
     dev = resolve_device(device)
