@@ -264,6 +264,28 @@ def cross_matching(H, Na, Nb, dev, repeat, nref, codebook):
     return out
 
 
+def pose_scorer_timing(mesh, dev, repeat, ks=(512, 16)):
+    """numpy ``_scores`` vs the device ``ProjectedAreaScorer`` on one mesh's area-weighted normals (float32)."""
+    from canonforms.kernels.pose import ProjectedAreaScorer
+    from canonforms.retrieval.pose import _scores, _spread_rotations
+
+    V, F = mesh.V, mesh.F
+    N = (0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])).astype(np.float32)
+    sc = ProjectedAreaScorer(N, dev)
+    out = {"n_faces": int(len(F)), "k": {}}
+    for k in ks:
+        R = _spread_rotations(k)
+        ref, t_np = timed(lambda: _scores(N, R), max(repeat, 5))
+        got = sc.scores(R)  # compile / warm up outside the timed region
+        _, t_dev = timed(lambda: sc.scores(R), max(repeat, 5))
+        out["k"][str(k)] = {"numpy_s": t_np, "device_s": t_dev, "speedup": t_np["median"] / t_dev["median"],
+                            "max_rel_diff": float(np.max(np.abs(got / ref - 1)))}
+        print(f"pose scores, {len(F)} faces x {k} rotations: numpy {t_np['median'] * 1e3:.3f} ms,"
+              f" {dev} scorer {t_dev['median'] * 1e3:.3f} ms ({out['k'][str(k)]['speedup']:.1f}x),"
+              f" max rel diff {out['k'][str(k)]['max_rel_diff']:.1e}", flush=True)
+    return out
+
+
 def versions():
     import scipy
 
@@ -409,6 +431,7 @@ def main(argv=None):
                           "last_split_s": big_parts}
     print(f"{big.n_faces}-triangle mesh: render 66 views {t_render['median'] * 1e3:.1f} ms,"
           f" whole descriptor {t_desc['median'] * 1e3:.0f} ms", flush=True)
+    report["pose_scores"] = pose_scorer_timing(big, dev, args.repeat)
 
     # --- quality on the data set
     D48 = cm.distances(H)
@@ -516,6 +539,13 @@ def markdown(r) -> str:
           f" (min {b['render_66_s']['min'] * 1e3:.1f}, max {b['render_66_s']['max'] * 1e3:.1f}); whole descriptor"
           f" (pose + render + SIFT + histograms, 24 symmetries): median {b['descriptor_24_s']['median'] * 1e3:.0f} ms;"
           " last split: " + ", ".join(f"{k} {x * 1e3:.0f} ms" for k, x in b["last_split_s"].items()) + ".", ""]
+    ps = r.get("pose_scores")
+    if ps:
+        L += [f"Rectilinearity scores (`_scores`, float32) on its {ps['n_faces']} faces, numpy vs the device"
+              " `ProjectedAreaScorer`: " + "; ".join(
+                  f"{k} rotations {x['numpy_s']['median'] * 1e3:.3f} ms vs {x['device_s']['median'] * 1e3:.3f} ms"
+                  f" ({x['speedup']:.1f}x, max rel diff {x['max_rel_diff']:.1e})" for k, x in ps["k"].items())
+              + ".", ""]
     if r["quality"]:
         L += ["## Retrieval quality on the data set", "", "| symmetries | NN | FT | ST | E | DCG |",
               "| --- | ---: | ---: | ---: | ---: | ---: |"]

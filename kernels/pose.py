@@ -85,7 +85,8 @@ def _check_normals(N) -> np.ndarray:
         raise ValueError(f"N must be an (m, 3) array with m >= 1, got shape {A.shape}")
     if not np.issubdtype(A.dtype, np.number) or np.iscomplexobj(A):
         raise ValueError(f"N must be real numbers, got dtype {A.dtype}")
-    A = np.ascontiguousarray(A, dtype=np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported below, as a ValueError
+        A = np.ascontiguousarray(A, dtype=np.float32)
     if not np.all(np.isfinite(A)):
         raise ValueError("N has non-finite entries (NaN or inf, possibly after rounding to float32)")
     if A.shape[0] >= 2**31:

@@ -53,6 +53,10 @@ __all__ = [
 ]
 
 POSE_METHODS = ("auto", "pca", "rectilinearity")
+#: where the rectilinearity search scores its rotations: "auto" (the device's
+#: kernel when ``device`` is a GPU, numpy otherwise), "numpy", "device" (the
+#: kernel on whatever ``device`` is, also the Warp CPU / OpenCL: for tests)
+SCORERS = ("auto", "numpy", "device")
 
 # rectilinearity search schedule: the subset compass search stops at this step
 # (rad); the polish sharpens the smoothing through these deltas (relative to
@@ -344,17 +348,48 @@ def _scores(N, R):
     return out.reshape(k, 3).sum(axis=1)
 
 
-def _pattern_search(N, R0, step, min_step, max_iter=200):
+def _use_device_scorer(device, scorer: str) -> bool:
+    """Whether the rotation scores go to :class:`canonforms.kernels.pose.ProjectedAreaScorer`."""
+    if scorer not in SCORERS:
+        raise ValueError(f"scorer must be one of {SCORERS}, got {scorer!r}")
+    if scorer != "auto":
+        return scorer == "device"
+    from canonforms.kernels.device import resolve_device
+
+    # a GPU only: on the host numpy's broadcast products beat a single-threaded Warp CPU launch
+    return not resolve_device(device).is_cpu
+
+
+def _score_functions(N32, ranges, device, use_device: bool):
+    """One ``R (k, 3, 3) -> (k,) float64`` scoring function per face range ``(a, b)`` of ``N32 (m, 3) float32``.
+
+    numpy: :func:`_scores` on ``N32[a:b]``.  Device: ``N32`` is uploaded once
+    and every range is scored there, same values up to the float64
+    summation order (see :mod:`canonforms.kernels.pose`).
+    """
+    if not use_device:
+        return [lambda R, P=N32[a:b]: _scores(P, R) for a, b in ranges]
+    from canonforms.kernels.pose import ProjectedAreaScorer
+
+    sc = ProjectedAreaScorer(N32, device)
+    return [lambda R, a=a, b=b: sc.scores(R, a, b) for a, b in ranges]
+
+
+def _pattern_search(N, R0, step, min_step, max_iter=200, score=None):
     """Vectorised compass search from each rotation of ``R0 (t, 3, 3)`` at once.
 
     Every iteration scores all 26 stencil moves ``exp(step d) R`` of every
     start in one product; a start moves to its best move when that lowers its
     score, otherwise its step halves; it stops when the step is below
     ``min_step``.  Derivative-free: the objective is piecewise linear.
+    ``score`` (``R (k, 3, 3) -> (k,)``, e.g. a device scorer holding ``N``)
+    replaces ``_scores(N, R)``.
     """
+    if score is None:
+        score = lambda R: _scores(N, R)  # noqa: E731
     R = np.array(R0, dtype=np.float64)
     t = R.shape[0]
-    f = _scores(N, R)
+    f = score(R)
     h = np.full(t, float(step))
     D = _stencil()
     for _ in range(max_iter):
@@ -363,7 +398,7 @@ def _pattern_search(N, R0, step, min_step, max_iter=200):
             break
         moves = _rotvec_matrices((h[live, None, None] * D[None]).reshape(-1, 3)).reshape(live.size, 26, 3, 3)
         cand = moves @ R[live, None]  # (l, 26, 3, 3)
-        fc = _scores(N, cand.reshape(-1, 3, 3)).reshape(live.size, 26)
+        fc = score(cand.reshape(-1, 3, 3)).reshape(live.size, 26)
         j = fc.argmin(axis=1)
         better = fc[np.arange(live.size), j] < f[live]
         mv = live[better]
@@ -452,6 +487,8 @@ def rectilinearity_rotation(
     tol: float = 1e-7,
     start=None,
     max_faces: int | None = 1024,
+    device=None,
+    scorer: str = "auto",
 ) -> np.ndarray:
     """Rotation minimising the projected face area (maximising rectilinearity).
 
@@ -483,6 +520,17 @@ def rectilinearity_rotation(
         this many faces (all faces when ``None`` or fewer); the best refined
         candidate is then polished on all faces.  Only the choice of basin is
         approximate: the returned optimum is of the full objective.
+    device : str, optional
+        With ``scorer="auto"``: the float32 scoring of many rotations (global
+        stage, refinement, ranking on all faces) runs on this device's
+        kernel (:class:`canonforms.kernels.pose.ProjectedAreaScorer`, the
+        face vectors uploaded once) when it is a GPU, in numpy otherwise.
+    scorer : {"auto", "numpy", "device"}
+        ``"device"`` forces the kernel on ``device`` (Warp CPU, OpenCL: for
+        tests), ``"numpy"`` forbids it.  Both give the same scores but for the
+        float64 summation order (and float32 rounding where numpy scores a
+        few rotations by a BLAS product), so the same rotation unless two
+        candidates tie to that precision.  The float64 polish stays in numpy.
 
     Returns
     -------
@@ -522,6 +570,7 @@ def rectilinearity_rotation(
         raise ValueError(f"n_samples and n_starts must be >= 1, got {n_samples}, {n_starts}")
     if not tol > 0:
         raise ValueError(f"tol must be > 0, got {tol}")
+    use_device = _use_device_scorer(device, scorer)
     rng = random_state if isinstance(random_state, np.random.Generator) else np.random.default_rng(random_state)
     c, A = _areas(V, F)
     N = 0.5 * c  # (m, 3) area-weighted normals
@@ -536,11 +585,17 @@ def rectilinearity_rotation(
     m = N.shape[0]
     # (in random order: its prefixes are random subsets too)
     Ns = N[rng.choice(m, size=min(max_faces or m, m), replace=False)].astype(np.float32)
-    # the candidates are ranked on a prefix of that subset, the refinement uses all of it
-    scores = _scores(Ns[:_COARSE_FACES], samples)
+    # the candidates are ranked on a prefix of that subset, the refinement uses
+    # all of it, the refined ones are ranked on all faces: three face ranges of
+    # one float32 array (one upload on a device)
+    ms = Ns.shape[0]
+    score_coarse, score_subset, score_full = _score_functions(
+        np.concatenate([Ns, N.astype(np.float32)]),
+        [(0, min(_COARSE_FACES, ms)), (0, ms), (ms, ms + m)], device, use_device)
+    scores = score_coarse(samples)
     best = samples[np.argsort(scores, kind="stable")[: min(n_starts, len(samples))]]
-    refined, _ = _pattern_search(Ns, best, step=0.05, min_step=_SUBSET_MIN_STEP)
-    full = _scores(N.astype(np.float32), refined)
+    refined, _ = _pattern_search(Ns, best, step=0.05, min_step=_SUBSET_MIN_STEP, score=score_subset)
+    full = score_full(refined)
     best_R = refined[int(np.argmin(full))]
     # polish on all faces (float64); keep it only if the true objective dropped
     polished = _smooth_newton(N, best_R, deltas=_NEWTON_DELTAS, n_iter=_NEWTON_ITERS, tol=tol)
@@ -641,6 +696,7 @@ def pose_normalise(
     random_state: Any = 0,
     n_samples: int | None = None,
     n_starts: int | None = None,
+    scorer: str = "auto",
 ) -> tuple[Mesh, Pose]:
     """Normalise ``mesh`` and bring it into the CM-BOF pose.
 
@@ -653,11 +709,14 @@ def pose_normalise(
     resolution : int
         Image side for that coverage test.
     device : str, optional
-        Renderer device for the coverage test.
+        Renderer device for the coverage test; on a GPU also where the
+        rectilinearity search scores its rotations (see ``scorer``).
     random_state, n_samples, n_starts
         Passed to :func:`rectilinearity_rotation` (``None``: its defaults),
         which starts from the PCA frame so that the pose of a rotated copy is
         the same pose.
+    scorer : {"auto", "numpy", "device"}
+        Passed to :func:`rectilinearity_rotation` with ``device``.
 
     Returns
     -------
@@ -667,6 +726,8 @@ def pose_normalise(
     """
     if method not in POSE_METHODS:
         raise ValueError(f"pose method must be one of {POSE_METHODS}, got {method!r}")
+    if scorer not in SCORERS:
+        raise ValueError(f"scorer must be one of {SCORERS}, got {scorer!r}")
     normalised, centre, scale = normalise(mesh)
     X, F = normalised.V, normalised.F
     R_pca = pca_rotation(X, F)
@@ -675,7 +736,8 @@ def pose_normalise(
         cands["pca"] = R_pca
     if method in ("auto", "rectilinearity"):
         kw = {k: v for k, v in (("n_samples", n_samples), ("n_starts", n_starts)) if v is not None}
-        cands["rectilinearity"] = rectilinearity_rotation(X, F, random_state=random_state, start=R_pca, **kw)
+        cands["rectilinearity"] = rectilinearity_rotation(X, F, random_state=random_state, start=R_pca,
+                                                          device=device, scorer=scorer, **kw)
     coverage: dict[str, int] = {}
     if len(cands) > 1:
         # both candidates' three views in one render call
