@@ -8,7 +8,7 @@ for s in "$@"; do
   case $s in
     tests) CANONFORMS_TEST_BACKENDS=cuda:0 timeout 130 python3 -m pytest -q -p no:cacheprovider \
              tests/test_geodesics.py tests/test_raster.py tests/test_clockmatch.py tests/test_smacof.py \
-             tests/test_mds.py tests/test_device.py tests/test_cmbof.py tests/test_heat.py tests/test_sampling.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
+             tests/test_mds.py tests/test_device.py tests/test_cmbof.py tests/test_heat.py tests/test_sampling.py tests/test_dense.py tests/test_pose_kernel.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
     geodesics) timeout 200 python3 bench/bench_geodesics.py --device cuda --sizes 2000 10000 --repeat 3 --no-peers --cuda-march --tag cuda_variants --budget-s 110 2>&1 | tee "$OUT/geodesics.log" | tail -45 ;;
     smacof) timeout 230 python3 bench/bench_smacof.py --device cuda --sizes 2000,5000,10000 --iters 10 --repeat 3 --nm-iters 2 --peer-max-n 2000 2>&1 | tee "$OUT/smacof.log" | tail -30 ;;
     smacof_large) timeout 90 python3 bench/bench_smacof.py --device cuda --sizes 2000 --iters 20 --repeat 5 --large --nm-variants default --tag _large 2>&1 | tee "$OUT/smacof_large.log" | tail -30 ;;

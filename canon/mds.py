@@ -112,6 +112,13 @@ def _fix_signs(X):
     return X * s
 
 
+#: whether ``solver="auto"`` (and ``classic_mds``) use the device subspace solver on CUDA.  Off
+#: until a GPU run shows it right: it has run on the Warp CPU and PoCL only (the CUDA test,
+#: tests/test_dense.py with CANONFORMS_TEST_BACKENDS=cuda:0, switches it on to check it, and
+#: bench_smacof.py --large times it).  OpenCL devices use it.
+SUBSPACE_ON_CUDA = False
+
+
 def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device=None, solver: str = "auto",
                       max_iter: int = 500, tol: Tolerances = TOL):
     """Classical (Torgerson-Gower) scaling of a dissimilarity matrix.
@@ -192,7 +199,7 @@ def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device
             from ..kernels.device import resolve_device
 
             dev = resolve_device(device, like=D)
-            if not (dev.is_warp and dev.name == "cpu"):
+            if dev.is_opencl or (dev.is_warp and dev.name != "cpu" and SUBSPACE_ON_CUDA):
                 solver = "subspace"
     if solver == "subspace":
         return _classical_scaling_device(D, n_components, squared=squared, device=device,

@@ -348,6 +348,12 @@ def _scores(N, R):
     return out.reshape(k, 3).sum(axis=1)
 
 
+#: whether scorer="auto" sends the rotation scores to the device on CUDA.  Off until a GPU run
+#: (CANONFORMS_TEST_BACKENDS=cuda:0 pytest tests/test_pose_kernel.py) shows the kernel right:
+#: it has run on the Warp CPU and PoCL only.
+DEVICE_SCORER_ON_CUDA = False
+
+
 def _use_device_scorer(device, scorer: str) -> bool:
     """Whether the rotation scores go to :class:`canonforms.kernels.pose.ProjectedAreaScorer`."""
     if scorer not in SCORERS:
@@ -356,8 +362,10 @@ def _use_device_scorer(device, scorer: str) -> bool:
         return scorer == "device"
     from canonforms.kernels.device import resolve_device
 
-    # a GPU only: on the host numpy's broadcast products beat a single-threaded Warp CPU launch
-    return not resolve_device(device).is_cpu
+    # not on the host (numpy is the measured default there), and on CUDA only once a GPU run
+    # has shown the kernel right (DEVICE_SCORER_ON_CUDA); OpenCL devices use it
+    dev = resolve_device(device)
+    return dev.is_opencl or (dev.is_warp and not dev.is_cpu and DEVICE_SCORER_ON_CUDA)
 
 
 def _score_functions(N32, ranges, device, use_device: bool):

@@ -234,10 +234,13 @@ def test_subspace_rejects_bad_warp_input(tube_D, wdev):
         classical_scaling(asym, 3, device=wdev, solver="subspace")
 
 
-def test_classic_mds_gpu_path_matches_host(device, tube_D):
+def test_classic_mds_gpu_path_matches_host(device, tube_D, monkeypatch):
     # the on-device classic_mds path exists for CUDA only (elsewhere classic_mds is the host path)
     if not device.startswith("cuda"):
         pytest.skip("classic_mds keeps D on the device only on CUDA")
+    import canonforms.canon.mds as mds
+
+    monkeypatch.setattr(mds, "SUBSPACE_ON_CUDA", True)  # what this test is here to check
     m, _D = tube_D
     Xg = canonical_form(m, "classic_mds", device=device).V
     Xh = canonical_form(m, "classic_mds").V

@@ -98,12 +98,13 @@ def classic_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", simpli
     ----------
     mesh : Mesh
     device : None or str
-        Geodesics run there.  On a GPU (CUDA: ``"fmm"``/``"graph"`` geodesics
-        of a connected mesh) the float32 distance matrix stays on the device
-        and classical scaling runs there too (block subspace iteration, see
-        :func:`canonforms.canon.mds.classical_scaling`); otherwise (host
-        devices, OpenCL, ``"heat"``, disconnected meshes) the matrix comes to
-        the host and the eigensolver is scipy eigsh.
+        Geodesics run there.  On CUDA with
+        ``canonforms.canon.mds.SUBSPACE_ON_CUDA`` (off until measured on a
+        GPU; ``"fmm"``/``"graph"`` geodesics of a connected mesh) the float32
+        distance matrix stays on the device and classical scaling runs there
+        too (block subspace iteration, see
+        :func:`canonforms.canon.mds.classical_scaling`); otherwise the matrix
+        comes to the host and the eigensolver is scipy eigsh.
     geodesic_method : {"fmm", "heat", "graph"}
     simplify_to : int, optional
         Compute on a simplification to about this many vertices (the paper used 2,000).
@@ -115,7 +116,10 @@ def classic_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", simpli
     dev = resolve_device(device)
 
     def embed(V, F):
-        if dev.is_warp and not dev.is_cpu and geodesic_method != "heat" and _connected(V, F):
+        from .. import mds as _mds
+
+        if (dev.is_warp and not dev.is_cpu and _mds.SUBSPACE_ON_CUDA and geodesic_method != "heat"
+                and _connected(V, F)):
             from ..geodesics import geodesic_distances
 
             # a connected mesh has no inf to replace (finite_distances is the identity): keep D on the GPU
