@@ -54,8 +54,8 @@ __all__ = [
 
 POSE_METHODS = ("auto", "pca", "rectilinearity")
 #: where the rectilinearity search scores its rotations: "auto" (the device's
-#: kernel when ``device`` is a GPU, numpy otherwise), "numpy", "device" (the
-#: kernel on whatever ``device`` is, also the Warp CPU / OpenCL: for tests)
+#: kernel on the Warp CPU and OpenCL, and on CUDA with DEVICE_SCORER_ON_CUDA;
+#: numpy otherwise), "numpy", "device" (the kernel on whatever ``device`` is)
 SCORERS = ("auto", "numpy", "device")
 
 # rectilinearity search schedule: the subset compass search stops at this step
@@ -362,10 +362,12 @@ def _use_device_scorer(device, scorer: str) -> bool:
         return scorer == "device"
     from canonforms.kernels.device import resolve_device
 
-    # not on the host (numpy is the measured default there), and on CUDA only once a GPU run
-    # has shown the kernel right (DEVICE_SCORER_ON_CUDA); OpenCL devices use it
+    # the Warp CPU and OpenCL: measured faster than numpy's broadcast products on the host
+    # (one pass over the faces; pose of a 4k-face model 40.8 -> 23.0 ms, 30k faces 102.9 -> 87.0
+    # ms on a 2-core box, the same rotations); CUDA only once a GPU run has shown the kernel
+    # right (DEVICE_SCORER_ON_CUDA)
     dev = resolve_device(device)
-    return dev.is_opencl or (dev.is_warp and not dev.is_cpu and DEVICE_SCORER_ON_CUDA)
+    return dev.is_opencl or dev.is_cpu or DEVICE_SCORER_ON_CUDA
 
 
 def _score_functions(N32, ranges, device, use_device: bool):
@@ -532,10 +534,11 @@ def rectilinearity_rotation(
         With ``scorer="auto"``: the float32 scoring of many rotations (global
         stage, refinement, ranking on all faces) runs on this device's
         kernel (:class:`canonforms.kernels.pose.ProjectedAreaScorer`, the
-        face vectors uploaded once) when it is a GPU, in numpy otherwise.
+        face vectors uploaded once) on the Warp CPU and OpenCL (measured
+        faster than numpy there), and on CUDA once ``DEVICE_SCORER_ON_CUDA``
+        is set (off until a GPU run has checked the kernel); numpy otherwise.
     scorer : {"auto", "numpy", "device"}
-        ``"device"`` forces the kernel on ``device`` (Warp CPU, OpenCL: for
-        tests), ``"numpy"`` forbids it.  Both give the same scores but for the
+        ``"device"`` forces the kernel on ``device``, ``"numpy"`` forbids it.  Both give the same scores but for the
         float64 summation order (and float32 rounding where numpy scores a
         few rotations by a BLAS product), so the same rotation unless two
         candidates tie to that precision.  The float64 polish stays in numpy.

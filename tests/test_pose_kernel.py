@@ -141,8 +141,8 @@ def test_scorer_choice():
         pose_normalise(_blob(0), scorer="gpu")
     with pytest.raises(ValueError, match="scorer"):
         rectilinearity_rotation(_blob(0).V, _blob(0).F, scorer="cuda")
-    # host devices keep numpy under "auto" (numpy's broadcast products beat a single-threaded Warp CPU launch)
-    assert pose_mod._use_device_scorer("cpu", "auto") is False
+    # the Warp CPU uses the kernel under "auto" (measured faster than numpy's broadcast products)
+    assert pose_mod._use_device_scorer("cpu", "auto") is True
     assert pose_mod._use_device_scorer("cpu", "device") is True
     assert pose_mod._use_device_scorer("cuda:0" if _has_cuda() else "cpu", "numpy") is False
     # CUDA follows the switch (off until a GPU run has checked the kernel)
