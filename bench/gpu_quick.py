@@ -16,21 +16,12 @@ import argparse
 import datetime
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-
-def timed(fn, repeat):
-    out, ts = None, []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        ts.append(time.perf_counter() - t0)
-    return out, {"median": float(np.median(ts)), "min": float(min(ts)), "max": float(max(ts))}
+from bench_cmbof import timed  # noqa: E402  (median / min / max of repeats)
 
 
 def main():
