@@ -184,7 +184,7 @@ def sift_descriptors(
     if n_jobs is None:
         n_jobs = os.cpu_count() or 1
     if not isinstance(n_jobs, bool) and isinstance(n_jobs, (int, np.integer)) and n_jobs > 1:
-        n_jobs = min(int(n_jobs), len(imgs))
+        n_jobs = max(1, min(int(n_jobs), len(imgs)))  # no more threads than views
     with SiftWorkers(max_features=max_features, sift_params=sift_params, n_jobs=n_jobs) as workers:
         return [f.result()[0] for f in workers.submit(imgs, mirror=mirror, convert=False)]
 

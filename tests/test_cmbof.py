@@ -368,3 +368,9 @@ def test_sift_workers_bad_arguments():
         SiftWorkers(max_features=0)
     with pytest.raises(ValueError, match="unknown SIFT"):
         SiftWorkers(sift_params={"octaves": 3})
+
+
+def test_sift_descriptors_of_no_views():
+    assert sift_descriptors(np.ones((0, 32, 32), np.float32)) == []
+    blank = sift_descriptors(np.ones((3, 32, 32), np.float32), n_jobs=8)  # more threads than views
+    assert len(blank) == 3 and all(d.shape == (0, 128) for d in blank)
