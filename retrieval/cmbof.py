@@ -164,7 +164,9 @@ class CMBOF:
         views to the last one done, overlapping the next meshes' pose and
         render; ``"features_wall"`` (seconds, whole call) and
         ``"descriptor_throughput"`` (wall seconds a mesh including the
-        histograms) are the batch figures.
+        histograms) are the batch figures; ``"cpu_pose"`` and
+        ``"cpu_render"`` then also count the SIFT threads running meanwhile
+        (``pipeline=False`` gives each stage's own CPU time).
     """
 
     def __init__(
