@@ -282,10 +282,14 @@ class CMBOF:
             for i, mesh in enumerate(self._bar(meshes, "CM-BOF views", n)):
                 c0 = time.process_time()
                 t0 = time.perf_counter()
-                posed, poses[i] = pose_normalise(
-                    mesh, method=self.pose, resolution=self.pose_resolution,
-                    device=self.device, random_state=self.random_state,
-                )
+                try:
+                    posed, poses[i] = pose_normalise(
+                        mesh, method=self.pose, resolution=self.pose_resolution,
+                        device=self.device, random_state=self.random_state,
+                    )
+                except ValueError as exc:
+                    # say which of the meshes it was
+                    raise ValueError(f"meshes[{i}] ({mesh.name or 'unnamed'}): {exc}") from exc
                 t1, c1 = time.perf_counter(), time.process_time()
                 # the 8-bit images are made on the device: a quarter of the bytes come back
                 imgs = render_depth(posed.V, posed.F, dirs, resolution=self.resolution, device=self.device, up=up,

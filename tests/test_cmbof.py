@@ -374,3 +374,10 @@ def test_sift_descriptors_of_no_views():
     assert sift_descriptors(np.ones((0, 32, 32), np.float32)) == []
     blank = sift_descriptors(np.ones((3, 32, 32), np.float32), n_jobs=8)  # more threads than views
     assert len(blank) == 3 and all(d.shape == (0, 128) for d in blank)
+
+
+def test_unusable_mesh_is_named(shapes):
+    flat = Mesh(np.zeros((3, 3)), np.array([[0, 1, 2]]), name="collapsed")
+    cm = CMBOF(resolution=RES, n_words=WORDS, progress=False)
+    with pytest.raises(ValueError, match=r"meshes\[1\] \(collapsed\).*one point"):
+        cm.fit([shapes[0], flat])
