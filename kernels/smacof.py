@@ -1303,7 +1303,9 @@ class SortedPairs:
         return self.normalise(fit)
 
 
-#: where the isotonic regression runs, per kind of device (see NonmetricOperator)
+#: where the isotonic regression runs, per kind of device (see NonmetricOperator); on an H200 the
+#: host (scipy) pass made an update 7x faster than the single-thread device PAVA (75 vs 576 ms at
+#: n = 2k, 1.2 vs 6.4 s at 10k; bench/results/bench_smacof_cuda0_h200.md)
 ISOTONIC_DEFAULT = {"cpu": "device", "opencl": "device", "cuda": "host"}
 
 
@@ -1381,7 +1383,7 @@ class NonmetricOperator:
         self.max_iter = int(max_iter)
         if form is None:
             # Warp: the pair list (no n x n disparity matrix; same results and speed as the
-            # matrix form on an H200, bench/results/bench_smacof_cuda0.md).  An earlier note
+            # matrix form on an H200, bench/results/bench_smacof_cuda0_h200.md).  An earlier note
             # of a CUDA defect here was the bench comparing 2 of our updates with 20 of
             # scikit-learn's; bench/diag_nonmetric.py at equal counts showed every variant right.
             form = "pairs" if self.device.is_warp else "matrix"
