@@ -10,7 +10,10 @@ classical scaling), and CM-BOF descriptors of the built-in data set's first
 models (pipelined throughput and per-model latency, 24 symmetries).  Prints
 one JSON object and writes it to ``--out/gpu_quick_<device>.json``.  The
 micro-benchmarks (bench_geodesics.py, bench_smacof.py, bench_cmbof.py) are
-the full measurements; this is their quick subset.
+the full measurements; this is their quick subset.  ``--device-paths``
+switches on, for the run, the CUDA paths still waiting for a GPU check
+(device classical scaling, device pose scores): run it after their CUDA tests
+(``bash bench/gpu_run.sh quick`` does both, then the default paths).
 """
 import argparse
 import datetime
@@ -30,7 +33,16 @@ def main():
     ap.add_argument("--out", default="bench/results")
     ap.add_argument("--models", type=int, default=24)
     ap.add_argument("--parts", default="geodesics,classic,cmbof")
+    ap.add_argument("--device-paths", action="store_true",
+                    help="switch on the CUDA paths that wait for a GPU check (canon.mds.SUBSPACE_ON_CUDA,"
+                         " retrieval.pose.DEVICE_SCORER_ON_CUDA) for this run; results get the suffix _device")
     args = ap.parse_args()
+    if args.device_paths:
+        import canonforms.canon.mds as mds
+        import canonforms.retrieval.pose as pose
+
+        mds.SUBSPACE_ON_CUDA = True
+        pose.DEVICE_SCORER_ON_CUDA = True
     import warp as wp
 
     from canonforms.canon import Mesh, canonical_form, geodesic_distances
@@ -40,6 +52,7 @@ def main():
     parts = args.parts.split(",")
     wp.init()
     r = {"date": datetime.datetime.now().isoformat(timespec="seconds"), "device": dev,
+         "device_paths": bool(args.device_paths),
          "device_name": wp.get_device(dev).name if dev.startswith("cuda") else "cpu", "warp": wp.__version__}
     if "geodesics" in parts:
         V, F = icosphere(5)  # 10,242 vertices
@@ -74,7 +87,8 @@ def main():
         print(json.dumps({"cmbof": [r["cmbof_throughput_24_s"], r["cmbof_latency_24_s"]]}), flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"gpu_quick_{dev.replace(':', '')}.json").write_text(json.dumps(r, indent=2))
+    suffix = "_device" if args.device_paths else ""
+    (out / f"gpu_quick_{dev.replace(':', '')}{suffix}.json").write_text(json.dumps(r, indent=2))
     print(json.dumps(r))
 
 
