@@ -636,13 +636,7 @@ def nystrom_mds(R_sq, landmark_idx, n_components: int = 3):
     if R.ndim != 2:
         raise ValueError(f"R_sq must be (n, q), got shape {R.shape}")
     n, q = R.shape
-    idx = np.asarray(landmark_idx)
-    if idx.shape != (q,) or idx.dtype.kind not in "iu":
-        raise ValueError(f"landmark_idx must be ({q},) int, got shape {idx.shape} dtype {idx.dtype}")
-    if idx.min() < 0 or idx.max() >= n or np.unique(idx).size != q:
-        raise ValueError(f"landmark_idx must be {q} distinct indices in [0, {n})")
-    if not np.all(np.isfinite(R)) or R.min() < 0:
-        raise ValueError("R_sq must be finite and non-negative")
+    idx = _check_landmarks(R, "R_sq", landmark_idx, q, n)
     k = _check_n_components(n_components, q)
     S = R[idx]  # (q, q)
     S = 0.5 * (S + S.T)
@@ -665,6 +659,18 @@ def nystrom_mds(R_sq, landmark_idx, n_components: int = 3):
     if Z.shape[1] < k:
         Z = np.hstack([Z, np.zeros((n, k - Z.shape[1]))])
     return _fix_signs(Z)
+
+
+def _check_landmarks(M, name, landmark_idx, q, n):
+    """Validate ``q`` distinct landmark indices into ``n`` points and the landmark rows ``M``."""
+    idx = np.asarray(landmark_idx)
+    if idx.shape != (q,) or idx.dtype.kind not in "iu":
+        raise ValueError(f"landmark_idx must be ({q},) int, got shape {idx.shape} dtype {idx.dtype}")
+    if idx.min() < 0 or idx.max() >= n or np.unique(idx).size != q:
+        raise ValueError(f"landmark_idx must be {q} distinct indices in [0, {n})")
+    if not np.all(np.isfinite(M)) or M.min() < 0:
+        raise ValueError(f"{name} must be finite and non-negative")
+    return idx
 
 
 def landmark_mds(D_landmarks, landmark_idx, n_components: int = 3):
@@ -696,13 +702,7 @@ def landmark_mds(D_landmarks, landmark_idx, n_components: int = 3):
     if DL.ndim != 2:
         raise ValueError(f"D_landmarks must be (q, n), got shape {DL.shape}")
     q, n = DL.shape
-    idx = np.asarray(landmark_idx)
-    if idx.shape != (q,) or idx.dtype.kind not in "iu":
-        raise ValueError(f"landmark_idx must be ({q},) int, got shape {idx.shape} dtype {idx.dtype}")
-    if idx.min() < 0 or idx.max() >= n or np.unique(idx).size != q:
-        raise ValueError(f"landmark_idx must be {q} distinct indices in [0, {n})")
-    if not np.all(np.isfinite(DL)) or DL.min() < 0:
-        raise ValueError("D_landmarks must be finite and non-negative")
+    idx = _check_landmarks(DL, "D_landmarks", landmark_idx, q, n)
     k = _check_n_components(n_components, q)
     Delta = DL[:, idx] ** 2  # (q, q)
     Delta = 0.5 * (Delta + Delta.T)
