@@ -299,9 +299,17 @@ def _rows_of(K, prop, topo, src):
 
 
 def parse_variant(text):
-    """``SCHEDULE[:INNER[:DELTA_EDGES[:CHECK_EVERY]]]`` -> dict."""
+    """``SCHEDULE[:INNER[:DELTA_EDGES[:CHECK_EVERY]]][+precise][+nograph][+regsN]`` -> dict.
+
+    ``+precise``: the update kernels without fast math; ``+nograph``: sweeps launched one by
+    one instead of replayed as a captured CUDA graph; ``+regs64`` (96, 128): the ``lanes``
+    kernel with that register cap (the module flags, for this variant)."""
+    text, *flags = text.split("+")
+    bad = set(flags) - {"precise", "nograph", "regs64", "regs96", "regs128"}
+    if bad:
+        raise ValueError(f"unknown variant flags {sorted(bad)} in {text!r}")
     parts = text.split(":")
-    v = {"schedule": parts[0], "inner": None, "delta_edges": None, "check_every": 8}
+    v = {"schedule": parts[0], "inner": None, "delta_edges": None, "check_every": 8, "flags": sorted(flags)}
     if len(parts) > 1 and parts[1]:
         v["inner"] = int(parts[1])
     if len(parts) > 2 and parts[2]:
@@ -315,16 +323,19 @@ def variant_label(v):
     inner = v["inner"] if v.get("inner") is not None else "d"
     delta = f"{v['delta_edges']:g}" if v.get("delta_edges") is not None else "d"
     return f"{v['schedule']} {inner}/{delta}" + (
-        f"/c{v['check_every']}" if v.get("check_every", 8) != 8 else "")
+        f"/c{v['check_every']}" if v.get("check_every", 8) != 8 else "") + "".join(
+        f" +{f}" for f in v.get("flags", []))
 
 
 def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
     """Warp GPU: the propagation kernels alone, all n rows sourced in kernel order as the API
     does, result left on the device; one row of numbers per schedule variant."""
+    from canonforms.kernels import geodesic as geo
     from canonforms.kernels.device import warp
     from canonforms.kernels.geodesic import Propagator
 
     wp = warp()
+    defaults = (geo.FAST_MATH_ON_CUDA, geo.GRAPH_SWEEPS, geo.LANES_MAX_REGISTERS)
     dname = solver.device.name
     topo = solver.topology
     n = len(V)
@@ -337,6 +348,10 @@ def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
             rec["skipped"] = "time budget"
             rows["variants"].append(rec)
             continue
+        geo.FAST_MATH_ON_CUDA = defaults[0] and "precise" not in v.get("flags", [])
+        geo.GRAPH_SWEEPS = defaults[1] and "nograph" not in v.get("flags", [])
+        regs = [int(f[4:]) for f in v.get("flags", []) if f.startswith("regs")]
+        geo.LANES_MAX_REGISTERS = regs[0] if regs else defaults[2]
         try:
             pv = Propagator(topo, solver.device, schedule=v["schedule"], inner=v["inner"],
                             delta_edges=v["delta_edges"], check_every=v["check_every"],
@@ -364,6 +379,8 @@ def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
             print(f"    {variant_label(v)}: FAILED {rec['error']}", flush=True)
             rows["variants"].append(rec)
             continue
+        finally:
+            geo.FAST_MATH_ON_CUDA, geo.GRAPH_SWEEPS, geo.LANES_MAX_REGISTERS = defaults
         ev = f", {rec['evals']:.1f} evals/corner" if rec["evals"] is not None else ""
         err = f"{100 * rec['err']:.3f}%" if rec["err"] is not None else "-"
         print(f"    {variant_label(rec)}: {statistics.median(vt) * 1e3:.1f} ms "
@@ -378,14 +395,17 @@ def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
             continue
         rng = np.random.default_rng(k)
         kk = np.sort(rng.choice(n, k, replace=False))
-        for sched in ("sweep", "lanes"):
+        for sched in SMALL_SCHEDULES:
+            geo.GRAPH_SWEEPS = defaults[1] and not sched.endswith("+nograph")
             try:
-                pv = Propagator(topo, solver.device, schedule=sched, rtol=solver.tol.geodesic_rtol)
+                pv = Propagator(topo, solver.device, schedule=sched.split("+")[0], rtol=solver.tol.geodesic_rtol)
                 pv.run(kk)
                 _, st, _ = timed(lambda: pv.run(kk), repeat, sync=lambda: wp.synchronize_device(dname))
                 rows["small"].append({"rows": k, "schedule": sched, "time": st, "sweeps": pv.last_sweeps})
             except Exception as exc:
                 rows["small"].append({"rows": k, "schedule": sched, "error": repr(exc)[:300]})
+            finally:
+                geo.GRAPH_SWEEPS = defaults[1]
     print("    small batches (ms): " + ", ".join(
         f"{x['rows']} {x['schedule']} {_ms(x['time'])}" if "time" in x else f"{x['rows']} {x['schedule']} failed"
         for x in rows["small"]), flush=True)
@@ -430,10 +450,13 @@ def run_pp(V, F, kind, src, ref, repeat, all_max, n_sample, seed=1):
 
 #: batch sizes timed with ``sweep`` and ``lanes`` (random sources) on the GPU
 SMALL_BATCHES = (1, 32, 256, 2048)
+#: schedules timed on them (``+nograph``: sweeps launched one by one, not replayed as a CUDA graph)
+SMALL_SCHEDULES = ("sweep", "lanes", "sweep+nograph", "lanes+nograph")
 #: GPU kernel variants timed by default: the earlier ``sweep`` schedule (its old default 4/3 and
 #: its best measured 2/2) and the ``lanes`` schedule around its default 2/2
-DEFAULT_VARIANTS = ["sweep:4:3", "sweep:2:2", "lanes:1:2", "lanes:2:2", "lanes:4:2", "lanes:8:2",
-                    "lanes:4:1.5", "lanes:4:3", "lanes:8:4", "lanes:4:2:16"]
+DEFAULT_VARIANTS = ["sweep:2:2", "sweep:2:2+precise+nograph", "lanes:2:2", "lanes:2:2+precise",
+                    "lanes:2:2+nograph", "lanes:2:2+precise+nograph", "lanes:1:2", "lanes:4:2", "lanes:2:2:16",
+                    "lanes:2:2:4"]
 
 
 def _ms(ts):
@@ -487,7 +510,7 @@ def summary_tables(results, devices):
             out += ["", "Small batches (random sources, kernel alone, ms): schedule='auto' runs `sweep` "
                     "below LANES_MIN_ROWS rows and `lanes` from there:", "", head, sep]
             for k in SMALL_BATCHES:
-                for sched in ("sweep", "lanes"):
+                for sched in SMALL_SCHEDULES:
                     cells = []
                     for _, _, r in runs:
                         x = next((y for y in r.get("small", []) if y["rows"] == k and y["schedule"] == sched), None)

@@ -246,16 +246,24 @@ def main():
     large = {}
     if args.large:
         D, X0 = _problem(15000)
-        for storage in ("float32", "float16"):
-            op = GuttmanOperator(D, device=dev, max_iter=100, storage=storage)
+        import canonforms.kernels.smacof as smacof_kernels
+
+        fast_default = smacof_kernels.FAST_MATH_ON_CUDA
+        for storage in ("float32", "float16", "float32_precise"):
+            # float32_precise: the pass without fast math (what ran on CUDA before session 3)
+            smacof_kernels.FAST_MATH_ON_CUDA = fast_default and storage != "float32_precise"
+            if storage == "float32_precise" and not dev.name.startswith("cuda"):
+                continue
+            op = GuttmanOperator(D, device=dev, max_iter=100, storage=storage.split("_")[0])
             op.run(X0, max_iter=1, rtol=0.0)
             # check_every = 101: the 101 passes are queued without a host synchronisation in between
             med, lo, hi, (X, hist, k) = timeit(lambda: op.run(X0, max_iter=100, rtol=0.0, check_every=101),
                                                args.repeat)
-            tag16 = "" if storage == "float32" else "_float16"
+            tag16 = "" if storage == "float32" else "_" + storage
             large[f"ls_mds_100_iter_n15000{tag16}_s"] = [med, lo, hi]
             large[f"ls_mds_100_iter_n15000{tag16}_stress1"] = [float(np.sqrt(hist[-1, 0] / hist[-1, 1]))] * 3
             del op
+        smacof_kernels.FAST_MATH_ON_CUDA = fast_default
         if dev.is_warp:
             # classical scaling alone with D already on the device (the classic_mds GPU path), vs host eigsh
             from canonforms.canon.mds import classical_scaling

@@ -84,7 +84,7 @@ def _as_index_array(a, n: int, what: str) -> np.ndarray:
             arr = arr.astype(np.int64)
         else:
             raise ValueError(f"{what} must be integer vertex indices, got dtype {arr.dtype}")
-    arr = arr.astype(np.int64).reshape(-1)
+    arr = arr.astype(np.int64, copy=False).reshape(-1)
     if arr.size:
         lo, hi = int(arr.min()), int(arr.max())
         if lo < 0 or hi >= n:
@@ -247,9 +247,13 @@ class GeodesicSolver:
     def _batch(self, n_rows: int) -> int:
         if self.batch_size is not None:
             return int(min(self.batch_size, max(1, n_rows)))
+        if n_rows <= 1:
+            # one row always fits; skips the free-memory query on CUDA (farthest-point sampling
+            # asks for one row at a time)
+            return 1
         return _default_batch(self.n, max(1, n_rows), self._prop.bytes_per_cell, self.device)
 
-    def distances(self, sources, *, dtype=np.float64) -> np.ndarray:
+    def distances(self, sources, *, dtype=np.float64, out: np.ndarray | None = None) -> np.ndarray:
         """Distances from each source (or source group) to every vertex.
 
         Parameters
@@ -263,6 +267,9 @@ class GeodesicSolver:
             ``"graph"``: one multi-source Dijkstra, exact).
         dtype : {numpy.float64, numpy.float32}
             Of the result (the kernels compute in float32 either way).
+        out : (k, n) numpy array of ``dtype``, optional
+            C-contiguous; filled in place and returned (saves a host copy, e.g. rows
+            of a caller's matrix).
 
         Returns
         -------
@@ -270,15 +277,31 @@ class GeodesicSolver:
             ``+inf`` where a vertex is in another component than every source of its row.
         """
         dt = _as_dtype(dtype)
-        groups, single = _as_groups(sources, self.n)
-        k = len(groups)
+        if isinstance(sources, np.ndarray) and sources.ndim == 1:
+            # one row per vertex: checked once as an array, no per-row group lists
+            rows = _as_index_array(sources, self.n, "sources")
+            groups, single, k = None, True, rows.size
+        else:
+            groups, single = _as_groups(sources, self.n)
+            k = len(groups)
+            rows = np.array([g[0] for g in groups], dtype=np.int64) if single else None
+        if out is not None:
+            if (not isinstance(out, np.ndarray) or out.shape != (k, self.n) or out.dtype != dt
+                    or not out.flags.c_contiguous):
+                raise ValueError(f"out must be a C-contiguous ({k}, {self.n}) {dt} array, got "
+                                 f"{getattr(out, 'shape', None)} {getattr(out, 'dtype', type(out).__name__)}")
         if k == 0:
-            return np.empty((0, self.n), dtype=dt)
+            return out if out is not None else np.empty((0, self.n), dtype=dt)
         if self.method == "heat":
             if single:
-                return self._heat.distances(np.array([g[0] for g in groups], dtype=np.int64)).astype(dt, copy=False)
-            # distance to a set = minimum over its members (each member solved on its own)
-            return np.stack([self._heat.distances(g).min(axis=0) for g in groups]).astype(dt, copy=False)
+                D = self._heat.distances(rows).astype(dt, copy=False)
+            else:
+                # distance to a set = minimum over its members (each member solved on its own)
+                D = np.stack([self._heat.distances(g).min(axis=0) for g in groups]).astype(dt, copy=False)
+            if out is None:
+                return D
+            out[...] = D
+            return out
         from ..kernels.geodesic import propagate
 
         tri = self.method == "fmm"
@@ -289,16 +312,18 @@ class GeodesicSolver:
             # update is a min-plus recurrence: marching the whole group at once is exact.
             members = np.concatenate(groups)
             owner = np.repeat(np.arange(k), [g.size for g in groups])
-            out = np.full((k, self.n), np.inf, dtype=dt)
+            if out is None:
+                out = np.empty((k, self.n), dtype=dt)
+            out.fill(np.inf)
             b = self._batch(members.size)
             for j in range(0, members.size, b):
                 rows = propagate(self._prop, [members[i:i + 1] for i in range(j, min(j + b, members.size))],
                                  tri=True, dtype=dt)
                 np.minimum.at(out, owner[j:j + b], rows)
             return out
-        out = np.empty((k, self.n), dtype=dt)
+        if out is None:
+            out = np.empty((k, self.n), dtype=dt)
         b = self._batch(k)
-        rows = np.array([g[0] for g in groups], dtype=np.int64) if single else None
         for j in range(0, k, b):
             part = rows[j:j + b] if single else groups[j:j + b]
             propagate(self._prop, part, tri=tri, out=out[j:j + b], dtype=dt)

@@ -647,9 +647,16 @@ def nystrom_mds(R_sq, landmark_idx, n_components: int = 3):
     lam_floor = np.abs(lam).max() * 1e-12
     keep = np.abs(lam) > lam_floor  # drop null directions: Lambda^-1 must exist
     lam, U = lam[keep], U[:, keep]
-    RU = R @ U  # (n, n1)
-    JRU = RU - RU.mean(axis=0)
-    Q, W = np.linalg.qr(JRU)  # thin QR, Q (n, n1)
+    n1 = lam.size
+    if n1 == 0:  # every landmark distance zero: nothing to embed
+        return np.zeros((n, k))
+    # (J R U)^T as an (n1, n) C array: the centring is a fast row mean, and its transpose is
+    # the Fortran-ordered (n, n1) matrix LAPACK factors without a copy
+    JRUt = U.T @ R.T
+    JRUt -= JRUt.mean(axis=1, keepdims=True)
+    # thin QR with numpy's LAPACK (scipy's own OpenBLAS pool would spin two more threads,
+    # which on a 2-core host slowed the geodesic marches that follow by 10-30%)
+    Q, W = np.linalg.qr(JRUt.T)  # Q (n, n1)
     M = -0.5 * (W / lam[None, :]) @ W.T
     M = 0.5 * (M + M.T)
     w2, V2 = np.linalg.eigh(M)
@@ -668,7 +675,8 @@ def _check_landmarks(M, name, landmark_idx, q, n):
         raise ValueError(f"landmark_idx must be ({q},) int, got shape {idx.shape} dtype {idx.dtype}")
     if idx.min() < 0 or idx.max() >= n or np.unique(idx).size != q:
         raise ValueError(f"landmark_idx must be {q} distinct indices in [0, {n})")
-    if not np.all(np.isfinite(M)) or M.min() < 0:
+    # two fast reductions instead of an isfinite mask: min is NaN if any entry is NaN
+    if M.size and not (M.min() >= 0 and M.max() < np.inf):
         raise ValueError(f"{name} must be finite and non-negative")
     return idx
 

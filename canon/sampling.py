@@ -8,6 +8,8 @@ solver with ``.distances(sources) -> (k, n)``: the propagation solver of
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from .mesh import as_faces, as_vertices
@@ -100,22 +102,38 @@ def farthest_point_sampling(V, F, k: int, *, seed: int | None = 0, start: int | 
 
     idx = np.empty(k, dtype=np.int64)
     D = np.empty((k, n), dtype=np.float64)
-    nearest = np.full(n, np.inf)  # distance of each vertex to the chosen set
-    chosen = np.zeros(n, dtype=bool)
+    # distance of each vertex to the chosen set, -inf at the chosen ones (never picked again:
+    # min(-inf, d) stays -inf for every non-NaN d, and NaN rows are rejected)
+    nearest = np.full(n, np.inf)
+    into = _fills_rows(solver)
     nxt = start
     for i in range(k):
-        row = np.asarray(solver.distances(np.array([nxt], dtype=np.int64)), dtype=np.float64)
-        if row.shape != (1, n):
-            raise ValueError(f"solver.distances([v]) must return (1, {n}), got {row.shape}")
-        if np.isnan(row).any():
+        src = np.array([nxt], dtype=np.int64)
+        if into:
+            # the propagation solver writes the row straight into D
+            solver.distances(src, out=D[i:i + 1])
+        else:
+            row = np.asarray(solver.distances(src), dtype=np.float64)
+            if row.shape != (1, n):
+                raise ValueError(f"solver.distances([v]) must return (1, {n}), got {row.shape}")
+            D[i] = row[0]
+        r = D[i]
+        # a NaN makes the sum NaN (one fast reduction); only -inf next to +inf also does, and the
+        # exact test below sorts that out
+        if np.isnan(np.add.reduce(r)) and np.isnan(r).any():
             raise ValueError(f"solver returned NaN distances from vertex {nxt}")
         idx[i] = nxt
-        D[i] = row[0]
-        chosen[nxt] = True
-        np.minimum(nearest, row[0], out=nearest)
+        np.minimum(nearest, r, out=nearest)
+        nearest[nxt] = -np.inf
         if i + 1 < k:
             # np.argmax takes the first maximum (lowest index) and treats
             # +inf as the largest value: unsampled components come first
-            score = np.where(chosen, -np.inf, nearest)
-            nxt = int(np.argmax(score))
+            nxt = int(np.argmax(nearest))
     return idx, D
+
+
+def _fills_rows(solver) -> bool:
+    """Whether ``solver.distances`` takes ``out=`` (the propagation solver).  If its module was
+    never imported, the solver cannot be one, and the kernels stay unimported."""
+    mod = sys.modules.get(__package__ + ".geodesics")
+    return mod is not None and isinstance(solver, mod.GeodesicSolver)

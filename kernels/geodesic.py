@@ -110,6 +110,7 @@ from __future__ import annotations
 
 import math
 import os
+import types
 from dataclasses import dataclass
 from typing import Any
 
@@ -141,12 +142,22 @@ ITER = 64
 #: 118-122 ms at n = 10k, 12.5-13.4 ms at n = 2-2.5k) rather than "sweep" (235-286 ms and
 #: 17-21 ms in the same run; bench/results/bench_geodesics_cuda_variants.md)
 CUDA_AUTO_SCHEDULE = "lanes"
+#: replay the ``check_every`` sweeps between two host checks as one captured CUDA graph
+GRAPH_SWEEPS = True
+#: run the ``sweep``/``lanes`` update kernels compiled with fast math on CUDA
+FAST_MATH_ON_CUDA = True
+#: register cap of the CUDA ``lanes`` kernel: None (the compiler's choice), 64, 96 or 128
+LANES_MAX_REGISTERS = None
+#: batches of at most this many (row, vertex) cells keep their device scratch and captured graph
+#: for the next run of the same shape (single-source queries, farthest-point sampling)
+WORKSPACE_CELLS = 1 << 22
 #: with CUDA_AUTO_SCHEDULE = "lanes", batches of fewer rows run ``sweep``: in the same H200 run
 #: sweep was faster below 2,048 rows on 2k-vertex meshes (4.1 vs 5.1 ms for 1 row, 5.7 vs 7.4 ms
 #: for 256) and about even on 10k-vertex ones; lanes won at 2,048 rows on every mesh
 LANES_MIN_ROWS = 1024
 _BIG = wp.constant(1.0e30)
 _HALF_BIG = wp.constant(0.5e30)
+_QUARTER_BIG = wp.constant(0.25e30)
 _ITER = wp.constant(ITER)
 
 
@@ -163,7 +174,10 @@ class GeodesicTopology:
     ``ptr`` is the CSR of corners by ``cv``; ``rel_ptr``/``rel_k`` list, for each
     vertex ``u``, the corners whose ``a`` or ``b`` is ``u`` (what ``u`` relaxes).
     ``bptr``/``badj`` is the CSR of block adjacency (a block and every block it
-    shares an edge with).
+    shares an edge with).  ``relv_ptr``/``relv`` list, for each vertex ``u``, the
+    sorted distinct ``cv[k]`` over ``u``'s relax list: the vertices ``u``'s change
+    can improve (every vertex sharing a non-degenerate face with ``u``), so a
+    kernel can mark each of them once instead of once per corner.
     """
 
     n: int
@@ -183,6 +197,8 @@ class GeodesicTopology:
     nblk: int
     bptr: np.ndarray
     badj: np.ndarray
+    relv_ptr: np.ndarray
+    relv: np.ndarray
 
     @property
     def n_corners(self) -> int:
@@ -191,19 +207,61 @@ class GeodesicTopology:
     @property
     def nbytes(self) -> int:
         return int(sum(getattr(self, f).nbytes for f in (
-            "ptr", "cv", "ca", "cb", "cc", "cx", "cy", "la", "lb", "rel_ptr", "rel_k", "bptr", "badj")))
+            "ptr", "cv", "ca", "cb", "cc", "cx", "cy", "la", "lb", "rel_ptr", "rel_k", "bptr", "badj",
+            "relv_ptr", "relv")))
+
+
+def _stable_order(keys: np.ndarray, bound: int) -> np.ndarray:
+    """``np.argsort(keys, kind="stable")`` of int keys in ``[0, bound)``, as intp.
+
+    Sorts the unique composite keys ``key * len + position`` with numpy's
+    (unstable, SIMD) sort, which gives exactly the stable order; int32
+    composites where they fit.  About 10x faster than the stable argsort.
+    """
+    L = keys.shape[0]
+    if L == 0 or bound * L >= 2**62:
+        return np.argsort(keys, kind="stable")
+    dt = np.int32 if bound * L < 2**31 else np.int64
+    comp = keys.astype(dt)
+    comp *= L
+    comp += np.arange(L, dtype=dt)
+    comp.sort()
+    comp %= L
+    return comp.astype(np.intp)
+
+
+def _sorted_unique(a: np.ndarray) -> np.ndarray:
+    """``np.unique`` of a 1-D int array (sorted), by a sort and a neighbour compare (numpy's
+    hash-based unique was 10-20x slower on 100k keys)."""
+    a = np.sort(a)
+    if a.size > 1:
+        keep = np.empty(a.shape, dtype=bool)
+        keep[0] = True
+        np.not_equal(a[1:], a[:-1], out=keep[1:])
+        a = a[keep]
+    return a
+
+
+def _spread_bits(q: np.ndarray) -> np.ndarray:
+    """Bits 0..9 of ``q`` moved to bits 0, 3, 6, ..., 27 (magic-number bit spreading)."""
+    q = (q | (q << 16)) & 0x030000FF
+    q = (q | (q << 8)) & 0x0300F00F
+    q = (q | (q << 4)) & 0x030C30C3
+    return (q | (q << 2)) & 0x09249249
 
 
 def _morton_order(V: np.ndarray) -> np.ndarray:
     """Vertex order along a 3D Z-curve: consecutive vertices form compact surface patches."""
-    lo = V.min(axis=0)
-    span = max(float((V.max(axis=0) - lo).max()), 1e-300)
-    q = np.clip(((V - lo) / span * 1023.0).astype(np.int64), 0, 1023)
-    code = np.zeros(V.shape[0], dtype=np.int64)
-    for bit in range(10):
-        for axis in range(3):
-            code |= ((q[:, axis] >> bit) & 1) << (3 * bit + axis)
-    return np.argsort(code, kind="stable")
+    # on coordinate rows: numpy's min/max down the short axis of (n, 3) are 10x slower
+    X = np.ascontiguousarray(V.T)
+    lo = X.min(axis=1)
+    span = max(float((X.max(axis=1) - lo).max()), 1e-300)
+    q = np.clip(((X - lo[:, None]) / span * 1023.0).astype(np.int64), 0, 1023).astype(np.int32)
+    # bit b of axis a goes to bit 3 b + a (30 bits); equal codes keep the input order
+    code = _spread_bits(q[0])
+    code |= _spread_bits(q[1]) << 1
+    code |= _spread_bits(q[2]) << 2
+    return _stable_order(code, 1 << 30)
 
 
 def build_topology(V: np.ndarray, F: np.ndarray, *, clamp: float = 1e-8,
@@ -228,56 +286,123 @@ def build_topology(V: np.ndarray, F: np.ndarray, *, clamp: float = 1e-8,
     perm = _morton_order(V) if reorder else np.arange(n, dtype=np.int64)
     inv = np.empty(n, dtype=np.int64)
     inv[perm] = np.arange(n)
-    Vp = V[perm]
-    Fp = inv[F]
+    Fp = inv.take(F)
     # a face with a repeated vertex has no area and only self edges worth nothing
     keep = (Fp[:, 0] != Fp[:, 1]) & (Fp[:, 1] != Fp[:, 2]) & (Fp[:, 0] != Fp[:, 2])
-    Fp = Fp[keep]
-    tv = np.concatenate([Fp[:, 0], Fp[:, 1], Fp[:, 2]])
-    ta = np.concatenate([Fp[:, 1], Fp[:, 2], Fp[:, 0]])
-    tb = np.concatenate([Fp[:, 2], Fp[:, 0], Fp[:, 1]])
-    order = np.argsort(tv, kind="stable")
-    tv, ta, tb = tv[order], ta[order], tb[order]
-    pa, pb, pv = Vp[ta], Vp[tb], Vp[tv]
-    ab = pb - pa
-    av = pv - pa
-    c = np.linalg.norm(ab, axis=1)
-    la = np.linalg.norm(av, axis=1)
-    lb = np.linalg.norm(pv - pb, axis=1)
-    mean_len = float(np.mean(c)) if c.size else 1.0
+    if not keep.all():
+        Fp = Fp[keep]
+    m = Fp.shape[0]
+    L = 3 * m
+    # corner t (0, 1, 2) of face f is (v, a, b) = (f[t], f[t+1], f[t+2]); before sorting by v it
+    # is corner j = t m + f, the order the stable sort by v breaks ties in
+    f0, f1, f2 = (np.ascontiguousarray(Fp[:, t]) for t in range(3))  # intp: index the geometry
+    Ft = Fp.T.astype(np.int32, order="C")  # the corner lists in the kernels' int32
+    tv0, ta0 = Ft.ravel(), Ft[[1, 2, 0]].ravel()
+    order = _stable_order(tv0, n)
+    tv, ta = tv0.take(order), ta0.take(order)
+    tb = Ft[[2, 0, 1]].ravel().take(order)
+    # Geometry per face on coordinate rows, then permuted to the kernel order.  Bit-identical to
+    # norm / einsum / cross on the (L, 3) corner vectors v - a, b - a (the earlier code): the
+    # same float64 operations in the same order.  Corner t's b - a is the face edge
+    # E[t] = f[t+2] - f[t+1]; its v - a is -E[t+2] (exact negation, so products and cross
+    # components only change sign, and |v - a|, |v - b| are the other corners' |b - a|).
+    X = np.ascontiguousarray(V.T) if not reorder else np.ascontiguousarray(V.take(perm, axis=0).T)
+    P0, P1, P2 = X.take(f0, axis=1), X.take(f1, axis=1), X.take(f2, axis=1)
+    E = np.empty((3, 3, m))  # (xyz, corner t, face)
+    np.subtract(P2, P1, out=E[:, 0])
+    np.subtract(P0, P2, out=E[:, 1])
+    np.subtract(P1, P0, out=E[:, 2])
+    s = E.reshape(3, L) ** 2
+    c = s[0] + s[1]
+    c += s[2]
+    np.sqrt(c, out=c)
+    c32 = c.astype(np.float32)
+    la = np.concatenate([c32[2 * m:], c32[:m], c32[m:2 * m]]).take(order)
+    lb = np.concatenate([c32[m:2 * m], c32[2 * m:], c32[:m]]).take(order)
+    x = np.empty(L)
+    y = np.empty(L)
+    t1, t2 = s[0, :m], s[1, :m]  # scratch
+    for t in range(3):
+        a, b = E[:, (t + 2) % 3], E[:, t]  # v - a = -a, b - a = b
+        xt, yt = x[t * m:(t + 1) * m], y[t * m:(t + 1) * m]
+        # the earlier einsum("ij,ij->i") summed the products as (p0 + p2) + p1 from +0.0 (numpy
+        # 2.4's unrolled loop, checked bit for bit here): the negated sum, 0 - d turning -0.0
+        # into +0.0 as that did
+        np.multiply(a[0], b[0], out=xt)
+        xt += np.multiply(a[2], b[2], out=t1)
+        xt += np.multiply(a[1], b[1], out=t1)
+        np.subtract(0.0, xt, out=xt)
+        # np.cross then norm: (c0^2 + c1^2) + c2^2
+        np.multiply(a[1], b[2], out=yt)
+        yt -= np.multiply(a[2], b[1], out=t1)
+        yt *= yt
+        np.multiply(a[2], b[0], out=t2)
+        t2 -= np.multiply(a[0], b[2], out=t1)
+        t2 *= t2
+        yt += t2
+        np.multiply(a[0], b[1], out=t2)
+        t2 -= np.multiply(a[1], b[0], out=t1)
+        t2 *= t2
+        yt += t2
+    np.sqrt(y, out=y)
+    # the mean over the kernel order (np.mean's pairwise sum depends on the order)
+    mean_len = float(np.mean(c.take(order))) if c.size else 1.0
     safe_c = np.where(c > 0, c, 1.0)
-    x = np.einsum("ij,ij->i", av, ab) / safe_c
-    y = np.linalg.norm(np.cross(av, ab), axis=1) / safe_c
+    x /= safe_c
+    y /= safe_c
     thin = (c <= clamp * mean_len) | (y <= clamp * mean_len)
     # cc = 0 switches the triangle update off in the kernels (edge updates remain)
-    c = np.where(thin, 0.0, c)
-    ptr = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(ptr, tv + 1, 1)
-    ptr = np.cumsum(ptr)
-    # relax lists: corner k is recomputed when its a or b vertex improves
-    k = np.arange(tv.shape[0], dtype=np.int64)
-    ru = np.concatenate([ta, tb])
-    rk = np.concatenate([k, k])
-    o = np.argsort(ru, kind="stable")
-    ru, rk = ru[o], rk[o]
-    rel_ptr = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(rel_ptr, ru + 1, 1)
-    rel_ptr = np.cumsum(rel_ptr)
+    c[thin] = 0.0
+
+    def f32(a):
+        return a.astype(np.float32).take(order)
+
+    ptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(Fp.reshape(-1), minlength=n), out=ptr[1:])
+    # relax lists: corner k is recomputed when its a or b vertex improves; entry j of
+    # (ta, tb) in the stable order of its vertex, i.e. sorted by vertex * 2L + j (unique keys);
+    # corner = j mod L
+    kdt = np.int32 if n * 2 * L < 2**31 else np.int64
+    rel = np.empty(2 * L, dtype=kdt)
+    rel[:L] = ta
+    rel[L:] = tb
+    # every kept face at u has one corner with a = u and one with b = u: twice u's corners
+    rel_ptr = 2 * ptr
+    rel *= 2 * L
+    rel += np.arange(2 * L, dtype=kdt)
+    rel.sort()
+    rel %= L
+    # the distinct cv of u's relax list = the vertices sharing a kept face with u; that relation
+    # is symmetric, so they are also the distinct a and b of u's own corners (pairs u n + v)
+    kdt = np.int32 if n * n < 2**31 else np.int64
+    uv = np.empty(2 * L, dtype=kdt)
+    uv[:L] = tv
+    uv[L:] = tv
+    uv *= n
+    uv[:L] += ta
+    uv[L:] += tb
+    uv = _sorted_unique(uv)
+    relv = uv % n
+    relv_ptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(uv // n, minlength=n), out=relv_ptr[1:])
     # block adjacency for the sweep schedule
     nblk = (n + BLOCK - 1) // BLOCK
-    bi = np.concatenate([tv // BLOCK, np.arange(nblk)])
-    bj = np.concatenate([ta // BLOCK, np.arange(nblk)])
-    pairs = np.unique(bi * nblk + bj)
-    bsrc, bdst = pairs // nblk, pairs % nblk
-    bptr = np.zeros(nblk + 1, dtype=np.int64)
-    np.add.at(bptr, bsrc + 1, 1)
-    bptr = np.cumsum(bptr)
+    kdt = np.int32 if nblk * nblk < 2**31 else np.int64
+    pairs = np.empty(L + nblk, dtype=kdt)
+    np.floor_divide(tv0, BLOCK, out=pairs[:L], casting="unsafe")
+    pairs[:L] *= nblk
+    pairs[:L] += ta0 // BLOCK
+    pairs[L:] = np.arange(nblk, dtype=kdt) * (nblk + 1)
+    pairs = _sorted_unique(pairs)
+    bdst = pairs % nblk
+    bptr = np.zeros(nblk + 1, dtype=np.int32)
+    np.cumsum(np.bincount(pairs // nblk, minlength=nblk), out=bptr[1:])
     i32 = lambda a: np.ascontiguousarray(a, dtype=np.int32)  # noqa: E731
-    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
     return GeodesicTopology(
-        n=n, perm=perm, inv=inv, ptr=i32(ptr), cv=i32(tv), ca=i32(ta), cb=i32(tb),
-        cc=f32(c), cx=f32(x), cy=f32(y), la=f32(la), lb=f32(lb),
-        rel_ptr=i32(rel_ptr), rel_k=i32(rk), nblk=nblk, bptr=i32(bptr), badj=i32(bdst),
+        n=n, perm=perm, inv=inv, ptr=ptr, cv=i32(tv), ca=i32(ta), cb=i32(tb),
+        cc=f32(c), cx=f32(x), cy=f32(y), la=la, lb=lb,
+        rel_ptr=rel_ptr, rel_k=i32(rel), nblk=nblk, bptr=bptr, badj=i32(bdst),
+        relv_ptr=relv_ptr, relv=i32(relv),
     )
 
 
@@ -454,12 +579,13 @@ def block_active(k: int, r: int, b: int, stamp: wp.array2d(dtype=wp.int32),
 
 
 @wp.kernel
-def sweep_worklist_kernel(k: int, chunk: int, stamp: wp.array2d(dtype=wp.int32),
+def sweep_worklist_kernel(kbuf: wp.array(dtype=wp.int32), chunk: int, stamp: wp.array2d(dtype=wp.int32),
                           pend: wp.array2d(dtype=wp.int32),
                           bptr: wp.array(dtype=wp.int32), badj: wp.array(dtype=wp.int32),
                           count: wp.array(dtype=wp.int32), items: wp.array(dtype=wp.int32)):
     # one thread per (row, chunk of blocks): one atomic per chunk, not per block
     r, ch = wp.tid()
+    k = kbuf[0]
     nblk = stamp.shape[1]
     b0 = ch * chunk
     b1 = wp.min(b0 + chunk, nblk)
@@ -474,20 +600,34 @@ def sweep_worklist_kernel(k: int, chunk: int, stamp: wp.array2d(dtype=wp.int32),
                 base += 1
 
 
+@wp.func
+def sweep_threshold(delta: float, k: int) -> float:
+    # Delta-stepping: values up to this distance may be committed in sweep k
+    return wp.min(delta * float(k - 1), _QUARTER_BIG)
+
+
+@wp.kernel
+def sweep_advance_kernel(kbuf: wp.array(dtype=wp.int32)):
+    # the sweep number lives on the device, so a sequence of sweeps is one replayable CUDA graph
+    kbuf[0] = kbuf[0] + 1
+
+
 @wp.kernel
 def sweep_update_kernel(
-    k: int, inner: int, block: int, nthreads: int, thresh: float,
+    kbuf: wp.array(dtype=wp.int32), inner: int, block: int, nthreads: int, delta: float,
     count: wp.array(dtype=wp.int32), items: wp.array(dtype=wp.int32),
     ptr: wp.array(dtype=wp.int32),
     ca: wp.array(dtype=wp.int32), cb: wp.array(dtype=wp.int32),
     cc: wp.array(dtype=float), cx: wp.array(dtype=float), cy: wp.array(dtype=float),
     la: wp.array(dtype=float), lb: wp.array(dtype=float),
-    rel_ptr: wp.array(dtype=wp.int32), rel_k: wp.array(dtype=wp.int32), cv: wp.array(dtype=wp.int32),
+    relv_ptr: wp.array(dtype=wp.int32), relv: wp.array(dtype=wp.int32),
     tri: int, rtol: float,
     D: wp.array2d(dtype=float), stamp: wp.array2d(dtype=wp.int32), pend: wp.array2d(dtype=wp.int32),
     dirty: wp.array2d(dtype=wp.int32),
 ):
     t = wp.tid()
+    k = kbuf[0]
+    thresh = sweep_threshold(delta, k)
     n = D.shape[1]
     nblk = stamp.shape[1]
     total = count[k] * block
@@ -516,9 +656,9 @@ def sweep_update_kernel(
                         if best < thresh:
                             D[r, v] = best
                             changed = 1
-                            # every cell that reads v (the relax list of v) must look again
-                            for e in range(rel_ptr[v], rel_ptr[v + 1]):
-                                dirty[r, cv[rel_k[e]]] = k
+                            # every cell that reads v (its distinct neighbours) must look again
+                            for e in range(relv_ptr[v], relv_ptr[v + 1]):
+                                dirty[r, relv[e]] = k
                         else:
                             # Delta-stepping: a value beyond this sweep's threshold waits, so
                             # that fronts advance in distance order instead of along hop counts
@@ -552,11 +692,11 @@ def lanes_seed_kernel(src_ptr: wp.array(dtype=wp.int32), src_idx: wp.array(dtype
 
 @wp.kernel
 def lanes_update_kernel(
-    k: int, inner: int, block: int, lanes: int, nwarps: int, batch: int, thresh: float,
+    kbuf: wp.array(dtype=wp.int32), inner: int, block: int, lanes: int, nwarps: int, batch: int, delta: float,
     count: wp.array(dtype=wp.int32), items: wp.array(dtype=wp.int32),
     ptr: wp.array(dtype=wp.int32), cab: wp.array(dtype=wp.vec2i), geo: wp.array(dtype=wp.vec4),
     lbh: wp.array(dtype=wp.vec2),
-    rel_ptr: wp.array(dtype=wp.int32), rel_k: wp.array(dtype=wp.int32), cv: wp.array(dtype=wp.int32),
+    relv_ptr: wp.array(dtype=wp.int32), relv: wp.array(dtype=wp.int32),
     tri: int, rtol: float,
     D: wp.array2d(dtype=float), stamp: wp.array2d(dtype=wp.int32), pend: wp.array2d(dtype=wp.int32),
     dirty: wp.array2d(dtype=wp.int32), evals: wp.array(dtype=wp.int32),
@@ -565,6 +705,8 @@ def lanes_update_kernel(
     # broadcast loads a corner, not seven, and no division
     # one warp (``lanes`` consecutive threads) per work item (group g, block b); lane = row
     t = wp.tid()
+    k = kbuf[0]
+    thresh = sweep_threshold(delta, k)
     lane = t % lanes
     w = t / lanes
     n = D.shape[0]
@@ -616,8 +758,9 @@ def lanes_update_kernel(
                                 D[v, r] = best
                                 moved = 1
                                 tick = tick0 + it
-                                for e in range(rel_ptr[v], rel_ptr[v + 1]):
-                                    dirty[cv[rel_k[e]], r] = tick
+                                # one write per distinct neighbour (a corner list holds each twice)
+                                for e in range(relv_ptr[v], relv_ptr[v + 1]):
+                                    dirty[relv[e], r] = tick
                             else:
                                 # Delta-stepping: beyond this sweep's threshold, wait for the next
                                 waiting = 1
@@ -634,6 +777,18 @@ def lanes_update_kernel(
             pend[g, b] = k
         j += nwarps
     evals[t] = evals[t] + ev
+
+
+#: the GPU update kernels compiled with fast math (approximate sqrt, flush to zero): CUDA only, so
+#: the CPU march stays bit-equal to its OpenCL twin; on a GPU ``sweep``/``lanes`` results already
+#: differ by rtol-sized steps between runs (racing halos), which the approximation stays below
+sweep_update_kernel_fast = wp.kernel(sweep_update_kernel.func, module="unique", module_options={"fast_math": True})
+lanes_update_kernel_fast = wp.kernel(lanes_update_kernel.func, module="unique", module_options={"fast_math": True})
+#: the fast ``lanes`` kernel with a register cap (``__maxnreg__``), for occupancy: its memory
+#: reads form long dependent chains (dirty tick -> corner -> two distances), whose latency only
+#: more resident warps hide; ``LANES_MAX_REGISTERS`` picks one (None: the compiler's choice)
+_LANES_CAPPED = {r: wp.kernel(lanes_update_kernel.func, module="unique", module_options={"fast_math": True},
+                              cuda_max_registers=r) for r in (64, 96, 128)}
 
 
 @wp.func
@@ -686,8 +841,11 @@ class _WarpTopo:
 
     def __init__(self, topo: GeodesicTopology, device: str):
         self.device = device
-        for f in _TOPO_FIELDS:
+        # relv_ptr / relv: the sweep schedules' dirty marking (one write per neighbour)
+        for f in _TOPO_FIELDS + ("relv_ptr", "relv"):
             a = getattr(topo, f)
+            if a.size == 0:  # a mesh with only degenerate faces: keep the arrays non-empty
+                a = np.zeros(1, a.dtype)
             setattr(self, f, wp.array(a, dtype=wp.int32 if a.dtype == np.int32 else wp.float32,
                                       device=device))
         self.inv = wp.array(topo.inv.astype(np.int32), dtype=wp.int32, device=device)
@@ -815,6 +973,7 @@ class Propagator:
         self._cltopo = _CLTopo(topo, self.dev.index) if self.dev.is_opencl else None
         self._cl_march = None
         self._perm = None
+        self._ws = None  # the kept sweep workspace (see _workspace)
         self.last_sweeps = 0
         self.last_block_visits = 0.0
         self.last_evals = None
@@ -938,107 +1097,164 @@ class Propagator:
         nthreads = min(work, sm * 2048)
         return max(BLOCK, nthreads // BLOCK * BLOCK)
 
-    def _converge(self, step, count, max_sweeps):
-        """Host loop of the sweep schedules: ``step(k)`` launches sweep ``k``; the work-list
-        length is read every ``check_every`` sweeps.  Returns the counts of the sweeps run."""
+    def _fast(self, precise, fast):
+        """The fast-math twin of an update kernel on CUDA (``FAST_MATH_ON_CUDA``), else ``precise``."""
+        return fast if FAST_MATH_ON_CUDA and self.dev.name.startswith("cuda") else precise
+
+    def _workspace(self, key, cells, make):
+        """Device scratch of a sweep-schedule batch shape, with its recorded launches.
+
+        Batches of at most ``WORKSPACE_CELLS`` cells keep theirs (the last shape only) for the
+        next run of the same shape: farthest-point sampling and other single-row queries then
+        reuse the arrays and the captured CUDA graph instead of allocating and capturing
+        again.  Returns ``(ws, reused)``."""
+        if cells <= WORKSPACE_CELLS and self._ws is not None and self._ws.key == key:
+            return self._ws, True
+        ws = make()
+        ws.key, ws.graph = key, None
+        self._ws = ws if cells <= WORKSPACE_CELLS else None
+        return ws, False
+
+    def _converge(self, ws, max_sweeps):
+        """Host loop of the sweep schedules.
+
+        ``ws.launches`` are the recorded launches of one sweep (work list, update, advance of
+        the sweep number): the sweep number lives on the device (``ws.kbuf``), so the
+        ``check_every`` sweeps between two host checks are the same launches every time.  On
+        CUDA they are captured once as a CUDA graph and replayed (``GRAPH_SWEEPS``): one graph
+        launch instead of 3 x ``check_every`` kernel launches, whose host cost (about 10 us
+        each, 50-100 us for an unrecorded launch) was most of a sweep's time for small
+        batches.  The work-list length is read every ``check_every`` sweeps.  Returns the
+        counts of the sweeps run."""
+        d = self.dev.name
+
+        def block_of_sweeps():
+            for _ in range(self.check_every):
+                for launch in ws.launches:
+                    launch.launch()
+
+        run = block_of_sweeps
+        if GRAPH_SWEEPS and d.startswith("cuda"):
+            if ws.graph is None:
+                with wp.ScopedCapture(device=d) as cap:
+                    block_of_sweeps()
+                ws.graph = cap.graph
+            run = lambda: wp.capture_launch(ws.graph)  # noqa: E731
         k = 2
         while True:
-            for _ in range(self.check_every):
-                step(k)
-                k += 1
-            last = int(count[k - 1:k].numpy()[0])
+            run()
+            k += self.check_every
+            last = int(ws.count[k - 1:k].numpy()[0])
             if last == 0 or k > max_sweeps:
                 break
         if last != 0:
             raise RuntimeError(f"geodesic sweep did not converge in {max_sweeps} sweeps")
-        c = count.numpy()[2:k]
+        c = ws.count[2:k].numpy()
         # report sweeps that did work (the trailing empty ones cost only the work-list scan)
         self.last_sweeps = int(np.count_nonzero(c))
         return c
 
+    def _sweep_launches(self, ws, worklist_dim, chunk, update, update_dim, update_inputs):
+        """The recorded launches of one sweep: work list, update, sweep-number advance."""
+        d = self.dev.name
+        return [
+            wp.launch(sweep_worklist_kernel, dim=worklist_dim, device=d, record_cmd=True,
+                      inputs=[ws.kbuf, chunk, ws.stamp, ws.pend, self._wtopo.bptr, self._wtopo.badj,
+                              ws.count, ws.items]),
+            wp.launch(update, dim=update_dim, device=d, record_cmd=True, inputs=update_inputs),
+            wp.launch(sweep_advance_kernel, dim=1, device=d, inputs=[ws.kbuf], record_cmd=True),
+        ]
+
+    def _scratch(self, D, dirty, rows, nblk, max_sweeps):
+        d = self.dev.name
+        return types.SimpleNamespace(
+            D=D, dirty=dirty,
+            stamp=wp.zeros((rows, nblk), dtype=wp.int32, device=d),
+            pend=wp.zeros((rows, nblk), dtype=wp.int32, device=d),
+            items=wp.empty(rows * nblk, dtype=wp.int32, device=d),
+            count=wp.zeros(max_sweeps + 2 + self.check_every, dtype=wp.int32, device=d),
+            kbuf=wp.zeros(1, dtype=wp.int32, device=d))
+
+    def _reset(self, ws, dirty_tick, sp, si):
+        """Fresh state for a run: distances BIG, dirty ticks, stamps, counts, sweep number 2."""
+        ws.D.fill_(BIG)
+        ws.dirty.fill_(dirty_tick)
+        ws.stamp.zero_()
+        ws.pend.zero_()
+        ws.count.zero_()
+        ws.kbuf.fill_(2)
+        d = self.dev.name
+        return wp.array(sp, dtype=wp.int32, device=d), wp.array(si, dtype=wp.int32, device=d)
+
     def _run_sweep(self, sp, si, tri, inner, delta):
         t, d = self._wtopo, self.dev.name
         batch, n, nblk = sp.shape[0] - 1, self.topo.n, self.topo.nblk
-        D = wp.empty((batch, n), dtype=wp.float32, device=d)
-        stamp = wp.empty((batch, nblk), dtype=wp.int32, device=d)
-        pend = wp.zeros((batch, nblk), dtype=wp.int32, device=d)
-        dirty = wp.empty((batch, n), dtype=wp.int32, device=d)
-        dirty.fill_(1)  # every cell is evaluated the first time its block is visited
-        items = wp.empty(batch * nblk, dtype=wp.int32, device=d)
         # Bellman-Ford needs at most n rounds; rtol-sized re-improvements are bounded as well
         max_sweeps = 4 * n + 64
-        count = wp.zeros(max_sweeps + 2 + self.check_every, dtype=wp.int32, device=d)
-        spd = wp.array(sp, dtype=wp.int32, device=d)
-        sid = wp.array(si, dtype=wp.int32, device=d)
-        D.fill_(BIG)
-        stamp.zero_()
-        wp.launch(sweep_seed_kernel, dim=batch, device=d, inputs=[spd, sid, BLOCK, D, stamp])
         chunk = 32
         nchunk = (nblk + chunk - 1) // chunk
         nthreads = BLOCK * 64 if self.dev.is_cpu else self._persistent_threads(batch * nblk * BLOCK)
 
-        def step(k):
-            wp.launch(sweep_worklist_kernel, dim=(batch, nchunk), device=d,
-                      inputs=[k, chunk, stamp, pend, t.bptr, t.badj, count, items])
-            thresh = float(min(delta * (k - 1), 0.25 * BIG))
-            wp.launch(sweep_update_kernel, dim=nthreads, device=d, inputs=[
-                k, inner, BLOCK, nthreads, thresh, count, items, t.ptr, t.ca, t.cb,
-                t.cc, t.cx, t.cy, t.la, t.lb, t.rel_ptr, t.rel_k, t.cv, int(tri), self.rtol,
-                D, stamp, pend, dirty])
+        def make():
+            ws = self._scratch(wp.empty((batch, n), dtype=wp.float32, device=d),
+                               wp.empty((batch, n), dtype=wp.int32, device=d), batch, nblk, max_sweeps)
+            ws.launches = self._sweep_launches(
+                ws, (batch, nchunk), chunk, self._fast(sweep_update_kernel, sweep_update_kernel_fast), nthreads, [
+                    ws.kbuf, inner, BLOCK, nthreads, float(delta), ws.count, ws.items, t.ptr, t.ca, t.cb,
+                    t.cc, t.cx, t.cy, t.la, t.lb, t.relv_ptr, t.relv, int(tri), self.rtol,
+                    ws.D, ws.stamp, ws.pend, ws.dirty])
+            return ws
 
-        c = self._converge(step, count, max_sweeps)
+        ws, reused = self._workspace(("sweep", batch, int(tri), inner, float(delta)), batch * n, make)
+        # dirty tick 1: every cell is evaluated the first time its block is visited
+        spd, sid = self._reset(ws, 1, sp, si)
+        wp.launch(sweep_seed_kernel, dim=batch, device=d, inputs=[spd, sid, BLOCK, ws.D, ws.stamp])
+        c = self._converge(ws, max_sweeps)
         # block visits per row and block: the sweep schedule's work relative to one pass
         self.last_block_visits = float(c.sum()) / max(1, batch * nblk)
         self.last_evals = None
-        return D
+        # a kept workspace is overwritten by the next run: hand back a copy
+        return wp.clone(ws.D) if self._ws is ws else ws.D
 
     def _run_lanes(self, sp, si, tri, inner, delta):
         t, d = self._wtopo, self.dev.name
         batch, n, nblk = sp.shape[0] - 1, self.topo.n, self.topo.nblk
         groups = (batch + LANES - 1) // LANES
         width = groups * LANES  # padded lanes of the last group idle
-        D = wp.empty((n, width), dtype=wp.float32, device=d)
-        D.fill_(BIG)
-        dirty = wp.empty((n, width), dtype=wp.int32, device=d)
-        # tick of sweep 1: every cell of a block visited in sweep 2 is evaluated once
-        dirty.fill_(ITER)
-        stamp = wp.zeros((groups, nblk), dtype=wp.int32, device=d)
-        pend = wp.zeros((groups, nblk), dtype=wp.int32, device=d)
-        items = wp.empty(groups * nblk, dtype=wp.int32, device=d)
         max_sweeps = 4 * n + 64
-        count = wp.zeros(max_sweeps + 2 + self.check_every, dtype=wp.int32, device=d)
-        spd = wp.array(sp, dtype=wp.int32, device=d)
-        sid = wp.array(si, dtype=wp.int32, device=d)
-        wp.launch(lanes_seed_kernel, dim=batch, device=d, inputs=[spd, sid, BLOCK, LANES, D, stamp])
         # 32x fewer rows of block stamps than ``sweep``: shorter chunks keep the work-list scan
         # parallel (about 32k threads, each one atomic) instead of 32 dependent blocks a thread
         chunk = max(1, min(32, (groups * nblk) // 32768))
         nchunk = (nblk + chunk - 1) // chunk
         nthreads = self._persistent_threads(groups * nblk * LANES)
         nwarps = nthreads // LANES
-        evals = wp.zeros(nthreads, dtype=wp.int32, device=d)
 
-        cab, geo, lbh = t.packed()
-        # recorded launches, replayed with the sweep number and threshold changed: packing 25
-        # arguments anew costs more host time per launch than a sweep's GPU work at n = 2.5k
-        wl = wp.launch(sweep_worklist_kernel, dim=(groups, nchunk), device=d, record_cmd=True,
-                       inputs=[2, chunk, stamp, pend, t.bptr, t.badj, count, items])
-        up = wp.launch(lanes_update_kernel, dim=nthreads, device=d, record_cmd=True, inputs=[
-            2, inner, BLOCK, LANES, nwarps, batch, 0.0, count, items, t.ptr, cab, geo, lbh,
-            t.rel_ptr, t.rel_k, t.cv, int(tri), self.rtol, D, stamp, pend, dirty, evals])
+        def make():
+            ws = self._scratch(wp.empty((n, width), dtype=wp.float32, device=d),
+                               wp.empty((n, width), dtype=wp.int32, device=d), groups, nblk, max_sweeps)
+            ws.evals = wp.zeros(nthreads, dtype=wp.int32, device=d)
+            cab, geo, lbh = t.packed()
+            # recorded launches (packing 25 arguments anew costs more host time per launch than a
+            # sweep's GPU work at n = 2.5k); the sweep number and threshold come from the device
+            fast = _LANES_CAPPED.get(LANES_MAX_REGISTERS, lanes_update_kernel_fast)
+            ws.launches = self._sweep_launches(
+                ws, (groups, nchunk), chunk, self._fast(lanes_update_kernel, fast), nthreads, [
+                    ws.kbuf, inner, BLOCK, LANES, nwarps, batch, float(delta), ws.count, ws.items, t.ptr, cab, geo,
+                    lbh, t.relv_ptr, t.relv, int(tri), self.rtol, ws.D, ws.stamp, ws.pend, ws.dirty,
+                    ws.evals])
+            return ws
 
-        def step(k):
-            wl.set_param_at_index(0, k)
-            wl.launch()
-            up.set_param_at_index(0, k)
-            up.set_param_at_index(6, float(min(delta * (k - 1), 0.25 * BIG)))
-            up.launch()
-
-        c = self._converge(step, count, max_sweeps)
+        ws, reused = self._workspace(("lanes", batch, int(tri), inner, float(delta)), width * n, make)
+        # tick of sweep 1: every cell of a block visited in sweep 2 is evaluated once
+        spd, sid = self._reset(ws, ITER, sp, si)
+        if reused:
+            ws.evals.zero_()
+        wp.launch(lanes_seed_kernel, dim=batch, device=d, inputs=[spd, sid, BLOCK, LANES, ws.D, ws.stamp])
+        c = self._converge(ws, max_sweeps)
         self.last_block_visits = float(c.sum()) * LANES / max(1, batch * nblk)
         # corner evaluations per (row, corner): the work relative to one Jacobi pass
-        self.last_evals = float(evals.numpy().astype(np.int64).sum()) / max(1, batch * self.topo.n_corners)
-        return D
+        self.last_evals = float(ws.evals.numpy().astype(np.int64).sum()) / max(1, batch * self.topo.n_corners)
+        return wp.clone(ws.D) if self._ws is ws else ws.D
 
     def _run_cl(self, sp, si, tri):
         import pyopencl as cl

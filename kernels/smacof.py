@@ -27,15 +27,19 @@ Memory layout and accuracy
 A thread block of ``BLOCK`` threads owns ``ROWS`` consecutive rows; thread
 ``t`` visits columns ``t, t + BLOCK, ...``: the threads of a block read
 consecutive columns of each row (coalesced), and each ``x_j`` loaded into
-registers serves ``ROWS`` rows.  Every thread keeps Kahan-compensated float32
-partial sums, the block combines them by a tree reduction (``wp.tile_sum``),
-and the per-row results are summed over rows in float64.  Measured against
-float64 numpy (tests/test_smacof.py): relative error of ``B X`` and of the
-stress below ``1e-5`` for n up to a few thousand, on every backend.
+registers serves ``ROWS`` rows.  Every thread keeps float32 partial sums, the
+block combines them by a tree reduction (``wp.tile_sum``), and the per-row
+results are summed over rows in float64.  Measured against float64 numpy
+(tests/test_smacof.py): relative error of ``B X`` and of the stress below
+``1e-5`` for n up to a few thousand, on every backend.
 
 On the CPU Warp resolves the block to one thread, which then walks the whole
 row (same code, ``wp.block_dim() == 1``); Kahan compensation keeps that
-single long sum accurate.  ``D`` may be stored as float16 (scaled by its
+single long sum accurate.  On CUDA a thread adds only ``n / BLOCK`` terms
+(59 at n = 15,000) before the tree reduction, so the sums are plain float32
+there, and the pass is compiled with fast math (``_guttman_rows_fast``:
+approximate sqrt and division): with one division and one square root a
+pair, the precise forms' instruction count, not memory, bounded the pass.  ``D`` may be stored as float16 (scaled by its
 maximum) on Warp devices: half the bytes a pass (on an NVIDIA H200 it made
 no difference at n = 15,000, 1.73 vs 1.77 ms a pass: the pass is not
 bandwidth-bound there, it reaches about 0.5 TB/s of the card's 4.8).
@@ -112,6 +116,7 @@ def _guttman_rows(
     state: wp.array(dtype=wp.int32),
     X_out: wp.array(dtype=wp.vec3),
     rowstat: wp.array2d(dtype=wp.float32),
+    compensated: int,
 ):
     blk, lane = wp.tid()
     if state[0] >= 0:
@@ -164,7 +169,11 @@ def _guttman_rows(
             v[5 * r + 2] = ratio * dv[2]
             v[5 * r + 3] = w * e * e
             v[5 * r + 4] = w * d * d
-        s, c = _kahan(s, c, v)
+        if compensated != 0:
+            s, c = _kahan(s, c, v)
+        else:
+            # a GPU thread adds only n / BLOCK terms before the tree reduction: plain float32
+            s = s + v
         j += stride
     total = wp.tile_sum(wp.tile(s - c, preserve_type=True))
     if lane == 0:
@@ -180,6 +189,17 @@ def _guttman_rows(
 # D in float32 (default) or float16 (GuttmanOperator(storage="float16"))
 wp.overload(_guttman_rows, {"D": wp.array2d(dtype=wp.float32)})
 wp.overload(_guttman_rows, {"D": wp.array2d(dtype=wp.float16)})
+
+#: the same pass compiled with fast math (approximate sqrt and division, flush to zero), for CUDA
+#: only: there the pass is bound by the instruction count of the precise sqrt and division, not
+#: by memory.  Never on the CPU, where fast math would let the compiler reassociate away the Kahan
+#: compensation.  The approximate operations are within 2 ulp (CUDA's sqrt.approx / div.approx);
+#: tests/test_smacof.py holds the CUDA pass to the same 1e-5 relative tolerance as the others.
+_guttman_rows_fast = wp.kernel(_guttman_rows.func, module="unique", module_options={"fast_math": True})
+wp.overload(_guttman_rows_fast, {"D": wp.array2d(dtype=wp.float32)})
+wp.overload(_guttman_rows_fast, {"D": wp.array2d(dtype=wp.float16)})
+#: use the fast-math pass on CUDA (set False to run the precise one there)
+FAST_MATH_ON_CUDA = True
 
 
 @wp.kernel
@@ -707,11 +727,12 @@ class _WarpImpl:
         self.state.fill_(-1)
 
     def step(self, D, W, X_in, scale, X_out, dscale=1.0):
+        gpu = self.d.startswith("cuda")
         wp.launch_tiled(
-            _guttman_rows,
+            _guttman_rows_fast if gpu and FAST_MATH_ON_CUDA else _guttman_rows,
             dim=[self.nblk],
             inputs=[D, float(dscale), W if W is not None else self.dummy_w, int(W is not None), X_in, float(scale),
-                    self.state, X_out, self.rowstat],
+                    self.state, X_out, self.rowstat, int(not gpu)],
             block_dim=BLOCK,
             device=self.d,
         )

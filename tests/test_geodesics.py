@@ -323,6 +323,29 @@ def test_mesh_input_solver_reuse_and_shapes(device):
     assert_same(s.distances(np.array([3.0, 4.0])), s.distances([3, 4]), s.deterministic)
 
 
+@pytest.mark.parametrize("method", ["fmm", "graph", "heat"])
+def test_distances_into_out_rows(device, method):
+    # out= fills rows of a caller's matrix in place (what farthest-point sampling does), for
+    # single sources, groups and every method; a wrong out is refused
+    V, F = icosphere(1)
+    s = GeodesicSolver(V, F, method=method, device=device)
+    for sources in (np.array([3, 17, 40]), [[3, 5], [17], [40, 0, 1]]):
+        ref = s.distances(sources)
+        big = np.full((5, len(V)), -1.0)
+        got = s.distances(sources, out=big[1:4])
+        assert np.shares_memory(got, big) and got.shape == (3, len(V))
+        assert_same(big[1:4], ref, s.deterministic)
+        assert np.all(big[[0, 4]] == -1.0), "rows outside out untouched"
+    out32 = np.empty((2, len(V)), dtype=np.float32)
+    assert s.distances(np.array([1, 2]), dtype=np.float32, out=out32) is out32
+    wrong_dtype = np.empty((2, len(V)))  # float64 for a float32 result
+    wrong_shape = np.empty((3, len(V)), dtype=np.float32)
+    strided = np.empty((len(V), 2), dtype=np.float32).T  # (2, n), not C-contiguous
+    for bad in (wrong_dtype, wrong_shape, strided):
+        with pytest.raises(ValueError, match="out must be"):
+            s.distances(np.array([1, 2]), dtype=np.float32, out=bad)
+
+
 def test_heat_delegates_to_heat_solver():
     heat = pytest.importorskip("canonforms.canon.heat")
     V, F = icosphere(2)
@@ -465,3 +488,131 @@ def _small_grid(nx=6, ny=5):
     idx = np.arange(nx * ny).reshape(ny, nx)
     a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
     return V, np.r_[np.c_[a, b, d], np.c_[a, d, c]]
+
+
+def test_fast_math_twins_and_graph_replay_match_march(device, rng, monkeypatch):
+    # the CUDA forms of the sweep schedules: update kernels compiled with fast math, and the
+    # sweeps replayed as one captured graph (CUDA only).  On the Warp CPU the twins compile with
+    # -ffast-math; on CUDA with approximate sqrt: both must reach the march's fixed point.
+    if device.startswith("opencl"):
+        pytest.skip("the OpenCL twin implements the march schedule only")
+    from canonforms.kernels import geodesic as geo
+
+    monkeypatch.setattr(geo.Propagator, "_fast", lambda self, precise, fast: fast)
+    V, F = icosphere(2)
+    V = V * (1.0 + 0.1 * rng.uniform(-1, 1, (len(V), 1)))
+    src = np.arange(0, 162, 5)
+    Dm = GeodesicSolver(V, F, device=device, schedule="march").distances(src)
+    topo = geo.build_topology(V, F)
+    for schedule in ("sweep", "lanes"):
+        for check_every in (1, 5):
+            p = geo.Propagator(topo, device, schedule=schedule, check_every=check_every)
+            np.testing.assert_allclose(geo.propagate(p, src), Dm, rtol=1e-4, atol=1e-6,
+                                       err_msg=f"{schedule} check_every={check_every}")
+            # sweep numbers advanced on the device: the last sweep that did work is the count
+            assert p.last_sweeps > 2
+            # small batches keep their workspace (and graph): a second run of the same shape
+            # starts from a clean state, and the first result is a private copy
+            a = p.run(np.array([topo.inv[3]]))  # kernel-order source ids
+            a_host = a.numpy().copy()
+            b = p.run(np.array([topo.inv[100]]))
+            assert p._ws is not None and a is not b
+            np.testing.assert_array_equal(a.numpy(), a_host)
+            for row, s in ((a_host, 3), (b.numpy(), 100)):
+                ref = Dm[list(src).index(s)] if s in src else GeodesicSolver(
+                    V, F, device=device, schedule="march").distances([s])[0]
+                got = row.reshape(-1)[: len(V)] if schedule == "sweep" else row[:, 0]
+                np.testing.assert_allclose(got[topo.inv], ref, rtol=1e-4, atol=1e-6)
+
+
+
+# ----------------------------------------------------------------------------- host topology
+
+def _topology_meshes(rng):
+    """Small meshes with what build_topology must handle: closed, boundary plus an isolated
+    vertex, faces with repeated vertices and zero area plus coincident vertices, a
+    non-manifold fan, shuffled vertex and face order."""
+    V, F = icosphere(2)
+    out = {"sphere": (V, F)}
+    n = len(V)
+    Vd = np.vstack([V, V[:3], (V[0] + V[1]) / 2])
+    Fd = np.vstack([F, [[0, 0, 1], [2, 3, 3], [0, 1, n + 3], [n, n + 1, n + 2], [5, 5, 5]]])
+    out["degenerate"] = (Vd, Fd)
+    Vg, Fg = _small_grid(7, 5)
+    out["boundary"] = (np.vstack([Vg, [[3.0, 3.0, 3.0]]]), Fg)
+    Vn = rng.normal(size=(30, 3))
+    Fn = [[0, 1, 2], [0, 1, 3], [0, 1, 4], [1, 0, 5]] + [list(rng.choice(30, 3, replace=False))
+                                                         for _ in range(40)]
+    out["nonmanifold"] = (Vn, np.asarray(Fn, dtype=np.int64))
+    p = rng.permutation(len(V))
+    out["shuffled"] = (V[p], np.argsort(p)[F][rng.permutation(len(F))])
+    return out
+
+
+def _reference_topology(V, F, clamp):
+    """The topology built the plain way: a bit-by-bit Morton code, stable argsorts, (L, 3)
+    corner vectors, python loops for the relax lists, their distinct vertices and the blocks."""
+    from canonforms.kernels.geodesic import BLOCK
+
+    n = len(V)
+    lo = V.min(axis=0)
+    span = max(float((V.max(axis=0) - lo).max()), 1e-300)
+    q = np.clip(((V - lo) / span * 1023.0).astype(np.int64), 0, 1023)
+    code = np.zeros(n, dtype=np.int64)
+    for bit in range(10):
+        for axis in range(3):
+            code |= ((q[:, axis] >> bit) & 1) << (3 * bit + axis)
+    perm = np.argsort(code, kind="stable")
+    inv = np.empty(n, dtype=np.int64)
+    inv[perm] = np.arange(n)
+    Fp = inv[F]
+    Fp = Fp[(Fp[:, 0] != Fp[:, 1]) & (Fp[:, 1] != Fp[:, 2]) & (Fp[:, 0] != Fp[:, 2])]
+    tv, ta, tb = (np.concatenate([Fp[:, i % 3], Fp[:, (i + 1) % 3], Fp[:, (i + 2) % 3]]) for i in range(3))
+    o = np.argsort(tv, kind="stable")
+    tv, ta, tb = tv[o], ta[o], tb[o]
+    Vp = V[perm]
+    ab, av = Vp[tb] - Vp[ta], Vp[tv] - Vp[ta]
+    c = np.linalg.norm(ab, axis=1)
+    mean_len = c.mean()
+    x = np.sum(av * ab, axis=1) / np.where(c > 0, c, 1)
+    y = np.linalg.norm(np.cross(av, ab), axis=1) / np.where(c > 0, c, 1)
+    c = np.where((c <= clamp * mean_len) | (y <= clamp * mean_len), 0.0, c)
+    geo = dict(cc=c, cx=x, cy=y, la=np.linalg.norm(av, axis=1), lb=np.linalg.norm(Vp[tv] - Vp[tb], axis=1))
+    ptr = np.searchsorted(tv, np.arange(n + 1))
+    rel = [[k for k in range(len(tv)) if ta[k] == u] + [k for k in range(len(tv)) if tb[k] == u] for u in range(n)]
+    relv = [sorted({int(tv[k]) for k in r}) for r in rel]
+    nblk = (n + BLOCK - 1) // BLOCK
+    badj = [sorted({b} | {int(ta[k]) // BLOCK for k in range(len(tv)) if tv[k] // BLOCK == b}) for b in range(nblk)]
+    csr = lambda lists: (np.cumsum([0] + [len(r) for r in lists]), np.array([v for r in lists for v in r], dtype=np.int64))  # noqa: E731
+    rel_ptr, rel_k = csr(rel)
+    relv_ptr, relv_ = csr(relv)
+    bptr, badj_ = csr(badj)
+    ints = dict(perm=perm, inv=inv, ptr=ptr, cv=tv, ca=ta, cb=tb, rel_ptr=rel_ptr, rel_k=rel_k,
+                bptr=bptr, badj=badj_, relv_ptr=relv_ptr, relv=relv_)
+    return ints, geo, nblk
+
+
+@pytest.mark.parametrize("clamp", [1e-8, 0.3])
+def test_topology_equals_plain_construction(rng, clamp):
+    # build_topology uses composite-key sorts, bit-spread Morton codes and per-face geometry:
+    # it must give exactly the stable orders of the plain construction, and relv the sorted
+    # distinct vertices of each relax list
+    from canonforms.kernels.geodesic import build_topology
+
+    for name, (V, F) in _topology_meshes(rng).items():
+        t = build_topology(V, F, clamp=clamp)
+        ints, geo, nblk = _reference_topology(V, F, clamp)
+        assert t.nblk == nblk and t.n == len(V), name
+        for f, ref in ints.items():
+            got = getattr(t, f)
+            assert got.dtype == (np.int64 if f in ("perm", "inv") else np.int32), (name, f)
+            np.testing.assert_array_equal(got, ref, err_msg=f"{name}: {f}")
+        for f, ref in geo.items():
+            got = getattr(t, f)
+            assert got.dtype == np.float32, (name, f)
+            np.testing.assert_allclose(got, ref, rtol=1e-6, atol=1e-7, err_msg=f"{name}: {f}")
+        # each distinct relax vertex stands for at least one corner of the relax list
+        assert np.all(np.diff(t.relv_ptr) <= np.diff(t.rel_ptr)), name
+        assert t.nbytes == sum(getattr(t, f).nbytes for f in (
+            "ptr", "cv", "ca", "cb", "cc", "cx", "cy", "la", "lb", "rel_ptr", "rel_k", "bptr", "badj",
+            "relv_ptr", "relv"))

@@ -362,3 +362,36 @@ def test_nonmetric_bad_input(rng):
     op = NonmetricOperator(D, device=HOST, max_iter=3)
     with pytest.raises(ValueError, match="max_iter"):
         op.run(np.zeros((6, 3)), max_iter=4)
+
+
+@pytest.mark.parametrize("n", [2 * BLOCK + ROWS + 1, 2000])
+def test_guttman_pass_variants(device, rng, n):
+    """The uncompensated float32 sums and the fast-math twin (the CUDA forms) against numpy.
+
+    On the Warp CPU a thread walks the whole row, the hardest case for the plain sum; the
+    fast-math twin compiles with -ffast-math there, with approximate sqrt and division on CUDA.
+    """
+    if not device.startswith(("cpu", "cuda")):
+        pytest.skip("Warp kernels")
+    import warp as wp
+
+    from canonforms.kernels import smacof as sm
+
+    D = _problem(rng, n)
+    X = rng.normal(size=(n, 3))
+    Xr, sr, qr = _reference_step(D, X)
+    Dw = wp.array(D.astype(np.float32), dtype=wp.float32, device=device)
+    Xw = wp.array(X.astype(np.float32), dtype=wp.vec3, device=device)
+    for kern, compensated in ((sm._guttman_rows, 0), (sm._guttman_rows_fast, 0), (sm._guttman_rows_fast, 1)):
+        out = wp.zeros(n, dtype=wp.vec3, device=device)
+        rowstat = wp.zeros((n, 2), dtype=wp.float32, device=device)
+        state = wp.array(np.array([-1], np.int32), dtype=wp.int32, device=device)
+        wp.launch_tiled(kern, dim=[(n + ROWS - 1) // ROWS], block_dim=BLOCK, device=device, inputs=[
+            Dw, 1.0, wp.zeros((1, 1), dtype=wp.float32, device=device), 0, Xw, 1.0 / n, state, out, rowstat,
+            compensated])
+        Xn = out.numpy().astype(np.float64)
+        st = rowstat.numpy().astype(np.float64).sum(axis=0)
+        err = np.abs(Xn - Xr).max() / np.abs(Xr).max()
+        assert err < 1e-5, (kern.key, compensated, err)
+        assert 0.5 * st[0] == pytest.approx(sr, rel=1e-5)
+        assert 0.5 * st[1] == pytest.approx(qr, rel=1e-5)

@@ -230,10 +230,12 @@ def _accelerated(mesh, n_landmarks, device, geodesic_method, seed, simplify_to):
     def embed(V, F):
         q = min(n_landmarks, len(V))
         idx, DL = farthest_point_sampling(V, F, q, seed=seed, method=geodesic_method, device=device)
-        DL = np.asarray(DL, dtype=np.float64)
-        if not np.all(np.isfinite(DL)):
+        # DL is a fresh (q, n) float64 array without NaN (farthest_point_sampling rejects NaN
+        # rows): one max finds an inf, and the squares go in place
+        if not DL.max() < np.inf:
             DL = finite_distances(DL, fill="max")
-        return nystrom_mds((DL**2).T, np.asarray(idx, dtype=np.int64), 3)
+        np.square(DL, out=DL)
+        return nystrom_mds(DL.T, np.asarray(idx, dtype=np.int64), 3)
 
     return _with_simplification(mesh, simplify_to, embed)
 
