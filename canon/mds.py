@@ -112,11 +112,12 @@ def _fix_signs(X):
     return X * s
 
 
-#: whether ``solver="auto"`` (and ``classic_mds``) use the device subspace solver on CUDA.  Off
-#: until a GPU run shows it right: it has run on the Warp CPU and PoCL only (the CUDA test,
-#: tests/test_dense.py with CANONFORMS_TEST_BACKENDS=cuda:0, switches it on to check it, and
-#: bench_smacof.py --large times it).  OpenCL devices use it.
-SUBSPACE_ON_CUDA = False
+#: whether ``solver="auto"`` (and ``classic_mds``) use the device subspace solver on CUDA.  On
+#: since an NVIDIA H100 run (2026-12-13, bench/results/bench_smacof_cuda0_large_s3.md): at
+#: n = 15,000 it took 26.7 ms against host eigsh's 3.3 s, with a Procrustes residual of 4.8e-7
+#: relative to eigsh's configuration, and classic MDS of a 15k-vertex mesh end to end fell from
+#: 4.09 s to 0.43 s (gpu_quick_cuda_device_h100.json).  OpenCL devices use it too.
+SUBSPACE_ON_CUDA = True
 
 
 def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device=None, solver: str = "auto",

@@ -902,6 +902,11 @@ def _source_csr(groups) -> tuple[np.ndarray, np.ndarray]:
 #: measured on an H100 (bench/results/bench_geodesics_cuda.md); ``lanes`` 2/2 was the fastest
 #: of its grid on an H200 (1/2, 2/2, 4/2, 8/2, 4/1.5, 4/3, 8/4; bench_geodesics_cuda_variants.md)
 _SCHEDULE_DEFAULTS = {"march": (1, 1.0), "sweep": (2, 2.0), "lanes": (2, 2.0)}
+#: ``sweep`` defaults for batches of at most FEW_ROWS rows on CUDA (farthest-point sampling and
+#: other single-row queries): a GPU that is mostly idle gains from fewer, longer sweeps.  One row
+#: on an NVIDIA H100 (2026-12-13): 10k-vertex tube 3.62 ms at 4/4 vs 4.01 ms at 2/2, 10k sphere
+#: 1.66 vs 1.78 ms (8/4: 4.40 / 1.85; 16/no threshold: 6.11 / 2.33)
+FEW_ROWS, _FEW_ROWS_SWEEP = 32, (4, 4.0)
 
 
 class Propagator:
@@ -979,9 +984,12 @@ class Propagator:
         self.last_evals = None
         self._npop = None
 
-    def _settings(self, schedule: str) -> tuple[int, float, float]:
-        """``(inner, delta_edges, delta)`` of a schedule: the arguments, else its defaults."""
+    def _settings(self, schedule: str, rows: int | None = None) -> tuple[int, float, float]:
+        """``(inner, delta_edges, delta)`` of a schedule: the arguments, else its defaults
+        (for ``rows`` <= ``FEW_ROWS`` rows of ``sweep`` on CUDA, the few-rows defaults)."""
         d_inner, d_delta = _SCHEDULE_DEFAULTS[schedule]
+        if schedule == "sweep" and rows is not None and rows <= FEW_ROWS and self.dev.name.startswith("cuda"):
+            d_inner, d_delta = _FEW_ROWS_SWEEP
         inner = d_inner if self._inner_arg is None else self._inner_arg
         delta_edges = d_delta if self._delta_arg is None else self._delta_arg
         if not isinstance(inner, (int, np.integer)) or inner < 1:
@@ -1054,7 +1062,7 @@ class Propagator:
         self._last_schedule = sched
         if sched == "march":
             return self._run_march(sp, si, tri)
-        inner, _, delta = self._settings(sched)
+        inner, _, delta = self._settings(sched, sp.shape[0] - 1)
         if sched == "lanes":
             return self._run_lanes(sp, si, tri, inner, delta)
         return self._run_sweep(sp, si, tri, inner, delta)
@@ -1191,7 +1199,9 @@ class Propagator:
         batch, n, nblk = sp.shape[0] - 1, self.topo.n, self.topo.nblk
         # Bellman-Ford needs at most n rounds; rtol-sized re-improvements are bounded as well
         max_sweeps = 4 * n + 64
-        chunk = 32
+        # a work-list thread scans ``chunk`` blocks one after another (dependent reads): long
+        # chunks for many rows (fewer atomics), one block a thread for a few rows (latency)
+        chunk = max(1, min(32, (batch * nblk) // 32768))
         nchunk = (nblk + chunk - 1) // chunk
         nthreads = BLOCK * 64 if self.dev.is_cpu else self._persistent_threads(batch * nblk * BLOCK)
 

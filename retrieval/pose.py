@@ -348,10 +348,11 @@ def _scores(N, R):
     return out.reshape(k, 3).sum(axis=1)
 
 
-#: whether scorer="auto" sends the rotation scores to the device on CUDA.  Off until a GPU run
-#: (CANONFORMS_TEST_BACKENDS=cuda:0 pytest tests/test_pose_kernel.py) shows the kernel right:
-#: it has run on the Warp CPU and PoCL only.
-DEVICE_SCORER_ON_CUDA = False
+#: whether scorer="auto" sends the rotation scores to the device on CUDA.  On since an NVIDIA
+#: H100 run (2026-12-13): tests/test_pose_kernel.py passed on cuda:0, and CM-BOF's pose stage
+#: took 27 ms a model against 88 ms with the numpy scorer (the GPU box's Warp has no CPU compiler,
+#: so the host default there is numpy).
+DEVICE_SCORER_ON_CUDA = True
 
 
 def _use_device_scorer(device, scorer: str) -> bool:
@@ -535,8 +536,8 @@ def rectilinearity_rotation(
         stage, refinement, ranking on all faces) runs on this device's
         kernel (:class:`canonforms.kernels.pose.ProjectedAreaScorer`, the
         face vectors uploaded once) on the Warp CPU and OpenCL (measured
-        faster than numpy there), and on CUDA once ``DEVICE_SCORER_ON_CUDA``
-        is set (off until a GPU run has checked the kernel); numpy otherwise.
+        faster than numpy there), and on CUDA while ``DEVICE_SCORER_ON_CUDA``
+        is set (on; checked and timed on an H100); numpy otherwise.
     scorer : {"auto", "numpy", "device"}
         ``"device"`` forces the kernel on ``device``, ``"numpy"`` forbids it.  Both give the same scores but for the
         float64 summation order (and float32 rounding where numpy scores a

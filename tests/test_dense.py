@@ -137,7 +137,7 @@ def test_subspace_classical_scaling_euclidean(device, rng):
 @pytest.fixture(scope="module")
 def tube_D():
     m = _tube(60.0)
-    return m, geodesic_distances(m.V, m.F)
+    return m, geodesic_distances(m.V, m.F, device=BACKENDS[0])  # the GPU box has no Warp CPU compiler
 
 
 def test_subspace_classical_scaling_bent_tube(device, tube_D, monkeypatch):
@@ -168,7 +168,7 @@ def test_subspace_from_warp_array_and_squared(tube_D, wdev):
     before = Dw.numpy().copy()
     X = classical_scaling(Dw, 3, device=wdev, solver="subspace")
     np.testing.assert_array_equal(Dw.numpy(), before)  # the caller's matrix is not squared in place
-    Xh = canonical_form(m, "classic_mds").V
+    Xh = canonical_form(m, "classic_mds", device=BACKENDS[0]).V
     assert np.abs(X - Xh).max() < 1e-4 * np.abs(Xh).max()
     # "auto" on a warp array: the host path on the Warp CPU, the subspace path on CUDA
     Xa = classical_scaling(Dw, 3)
@@ -240,8 +240,10 @@ def test_classic_mds_gpu_path_matches_host(device, tube_D, monkeypatch):
         pytest.skip("classic_mds keeps D on the device only on CUDA")
     import canonforms.canon.mds as mds
 
-    monkeypatch.setattr(mds, "SUBSPACE_ON_CUDA", True)  # what this test is here to check
     m, _D = tube_D
+    # reference: the same geodesics, classical scaling by host eigsh (the flag off)
+    monkeypatch.setattr(mds, "SUBSPACE_ON_CUDA", False)
+    Xh = canonical_form(m, "classic_mds", device=device).V
+    monkeypatch.setattr(mds, "SUBSPACE_ON_CUDA", True)  # what this test is here to check
     Xg = canonical_form(m, "classic_mds", device=device).V
-    Xh = canonical_form(m, "classic_mds").V
     assert _procrustes_residual(Xh, Xg) < 1e-4 * np.abs(Xh).max()

@@ -99,8 +99,8 @@ def classic_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", simpli
     mesh : Mesh
     device : None or str
         Geodesics run there.  On CUDA with
-        ``canonforms.canon.mds.SUBSPACE_ON_CUDA`` (off until measured on a
-        GPU; ``"fmm"``/``"graph"`` geodesics of a connected mesh) the float32
+        ``canonforms.canon.mds.SUBSPACE_ON_CUDA`` (on; measured on an H100;
+        ``"fmm"``/``"graph"`` geodesics of a connected mesh) the float32
         distance matrix stays on the device and classical scaling runs there
         too (block subspace iteration, see
         :func:`canonforms.canon.mds.classical_scaling`); otherwise the matrix
