@@ -110,6 +110,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import types
 from dataclasses import dataclass
 from typing import Any
@@ -979,6 +980,7 @@ class Propagator:
         self._cl_march = None
         self._perm = None
         self._ws = None  # the kept sweep workspace (see _workspace)
+        self._ws_lock = threading.Lock()
         self.last_sweeps = 0
         self.last_block_visits = 0.0
         self.last_evals = None
@@ -1063,9 +1065,12 @@ class Propagator:
         if sched == "march":
             return self._run_march(sp, si, tri)
         inner, _, delta = self._settings(sched, sp.shape[0] - 1)
-        if sched == "lanes":
-            return self._run_lanes(sp, si, tri, inner, delta)
-        return self._run_sweep(sp, si, tri, inner, delta)
+        # the kept workspace (and its graph) serves one run at a time: runs of one Propagator
+        # from several threads take turns
+        with self._ws_lock:
+            if sched == "lanes":
+                return self._run_lanes(sp, si, tri, inner, delta)
+            return self._run_sweep(sp, si, tri, inner, delta)
 
     def _run_march(self, sp, si, tri):
         t, d = self._wtopo, self.dev.name

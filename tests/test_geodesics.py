@@ -616,3 +616,20 @@ def test_topology_equals_plain_construction(rng, clamp):
         assert t.nbytes == sum(getattr(t, f).nbytes for f in (
             "ptr", "cv", "ca", "cb", "cc", "cx", "cy", "la", "lb", "rel_ptr", "rel_k", "bptr", "badj",
             "relv_ptr", "relv"))
+
+
+def test_kept_workspace_is_safe_across_threads(device):
+    # small batches reuse one workspace per Propagator: runs from several threads take turns
+    if device.startswith("opencl"):
+        pytest.skip("the OpenCL twin implements the march schedule only")
+    from concurrent.futures import ThreadPoolExecutor
+
+    from canonforms.kernels import geodesic as geo
+
+    V, F = icosphere(2)
+    topo = geo.build_topology(V, F)
+    ref = GeodesicSolver(V, F, device=device, schedule="march").distances(np.arange(12))
+    p = geo.Propagator(topo, device, schedule="sweep")
+    with ThreadPoolExecutor(4) as ex:
+        rows = list(ex.map(lambda s: geo.propagate(p, np.array([s]))[0], range(12)))
+    np.testing.assert_allclose(np.stack(rows), ref, rtol=1e-4, atol=1e-6)
