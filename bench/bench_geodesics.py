@@ -396,12 +396,20 @@ def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
         rng = np.random.default_rng(k)
         kk = np.sort(rng.choice(n, k, replace=False))
         for sched in SMALL_SCHEDULES:
+            if sched == "block" and k > BLOCK_MAX_BENCH_ROWS:
+                continue
             geo.GRAPH_SWEEPS = defaults[1] and not sched.endswith("+nograph")
             try:
                 pv = Propagator(topo, solver.device, schedule=sched.split("+")[0], rtol=solver.tol.geodesic_rtol)
                 pv.run(kk)
                 _, st, _ = timed(lambda: pv.run(kk), repeat, sync=lambda: wp.synchronize_device(dname))
-                rows["small"].append({"rows": k, "schedule": sched, "time": st, "sweeps": pv.last_sweeps})
+                rec = {"rows": k, "schedule": sched, "time": st, "sweeps": pv.last_sweeps}
+                if sched == "block":
+                    # the new schedule is checked against sweep's rows of the same sources first
+                    pr = Propagator(topo, solver.device, schedule="sweep", rtol=solver.tol.geodesic_rtol)
+                    rb, rs = pv.run(kk).numpy(), pr.run(kk).numpy()
+                    rec["max_rel_vs_sweep"] = float(np.max(np.abs(rb - rs) / np.maximum(rs, 1e-12)))
+                rows["small"].append(rec)
             except Exception as exc:
                 rows["small"].append({"rows": k, "schedule": sched, "error": repr(exc)[:300]})
             finally:
@@ -451,7 +459,10 @@ def run_pp(V, F, kind, src, ref, repeat, all_max, n_sample, seed=1):
 #: batch sizes timed with ``sweep`` and ``lanes`` (random sources) on the GPU
 SMALL_BATCHES = (1, 32, 256, 2048)
 #: schedules timed on them (``+nograph``: sweeps launched one by one, not replayed as a CUDA graph)
-SMALL_SCHEDULES = ("sweep", "lanes", "sweep+nograph", "lanes+nograph")
+SMALL_SCHEDULES = ("sweep", "lanes", "sweep+nograph", "lanes+nograph", "block")
+#: ``block`` (one thread block a row, one launch) is meant for a handful of rows: it skips the
+#: largest small batch (2,048 rows, where lanes already wins)
+BLOCK_MAX_BENCH_ROWS = 256
 #: GPU kernel variants timed by default: the earlier ``sweep`` schedule (its old default 4/3 and
 #: its best measured 2/2) and the ``lanes`` schedule around its default 2/2
 DEFAULT_VARIANTS = ["sweep:2:2", "sweep:2:2+precise+nograph", "lanes:2:2", "lanes:2:2+precise",

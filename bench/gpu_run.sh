@@ -6,10 +6,10 @@ export PYTHONPATH=/tmp/site PYTHONUNBUFFERED=1 CANONFORMS_WARP_CACHE=/tmp/warpca
 for s in "$@"; do
   echo "=== $s $(date +%T)"
   case $s in
-    tests) CANONFORMS_TEST_BACKENDS=cuda:0 timeout 130 python3 -m pytest -q -p no:cacheprovider \
+    tests) CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 130 python3 -m pytest -q -p no:cacheprovider \
              tests/test_geodesics.py tests/test_raster.py tests/test_clockmatch.py tests/test_smacof.py \
              tests/test_mds.py tests/test_device.py tests/test_cmbof.py tests/test_heat.py tests/test_sampling.py tests/test_dense.py tests/test_pose_kernel.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
-    newtests) CANONFORMS_TEST_BACKENDS=cuda:0 timeout 120 python3 -m pytest -q -p no:cacheprovider \
+    newtests) CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 120 python3 -m pytest -q -p no:cacheprovider \
              tests/test_dense.py tests/test_pose_kernel.py tests/test_smacof.py tests/test_geodesics.py tests/test_sampling.py \
              -k "not opencl and (dense or pose or variants or matches_numpy or larger or run or fast_math or schedules or lanes or all_pairs or sampling or fps)" 2>&1 | tee "$OUT/tests_new_cuda.log" | tail -12 ;;
     geo10k) timeout 130 python3 bench/bench_geodesics.py --device cuda --sizes 10000 --repeat 3 --no-peers --tag cuda_s3 --budget-s 100 \
@@ -19,7 +19,7 @@ for s in "$@"; do
     smacof_large) timeout 90 python3 bench/bench_smacof.py --device cuda --sizes 2000 --iters 20 --repeat 5 --large --nm-variants default --tag _large 2>&1 | tee "$OUT/smacof_large.log" | tail -30 ;;
     raster) timeout 400 python3 bench/bench_raster.py --device cuda --shapes 1200 --repeat 5 2>&1 | tee "$OUT/raster.log" | tail -30 ;;
     cmbof) timeout 330 python3 bench/bench_cmbof.py --device cuda --sizes 60,1200 --repeat 2 2>&1 | tee "$OUT/cmbof.log" | tail -30 ;;
-    quick) CANONFORMS_TEST_BACKENDS=cuda:0 timeout 120 python3 -m pytest -q -p no:cacheprovider \
+    quick) CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 120 python3 -m pytest -q -p no:cacheprovider \
              tests/test_dense.py tests/test_pose_kernel.py 2>&1 | tee "$OUT/tests_device_paths.log" | tail -8
            timeout 200 python3 bench/gpu_quick.py --device cuda --out "$OUT" --device-paths 2>&1 | tail -3
            timeout 200 python3 bench/gpu_quick.py --device cuda --out "$OUT" 2>&1 | tail -3 ;;

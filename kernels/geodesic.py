@@ -88,6 +88,21 @@ it drops by more than ``rtol`` relative, ``rtol`` = ``TOL.geodesic_rtol``):
     ``LANES_MIN_ROWS`` run ``sweep`` (32 rows a warp leave most of the GPU idle
     for a handful of rows; ``sweep`` was faster there on 2k-vertex meshes).
 
+``block``
+    for a handful of rows (farthest-point sampling): one thread block of
+    ``BLOCK_THREADS`` per row does the whole propagation in one launch, no work
+    lists and no host round trips.  Thread ``t`` owns a contiguous Morton range
+    of the row (``BLOCK_CONTIGUOUS``) and runs Gauss-Seidel over it in place,
+    alternating direction, until a local pass changes nothing (at most
+    ``inner``; dirty ticks as in ``lanes``, Delta-stepping threshold as in
+    ``sweep``); then a block-wide barrier (``WP_TILE_SYNC``), and the row stops
+    after a pass in which no thread changed anything.  Passes are capped
+    (``BLOCK_MAX_PASSES``; RuntimeError when hit).  Lock-step emulation of 256
+    threads (one row, 10k-vertex sphere and tube, inner 4, delta 4): 21-38
+    passes, 6-9 triangle evaluations per corner; strided vertices (``t``,
+    ``t + 256``, ...) need 94-262 passes at inner 1.  ``auto`` does not pick it
+    unless ``BLOCK_SCHEDULE_MAX_ROWS`` > 0 (waiting for a GPU timing).
+
 All converge to the same fixed point up to ``rtol``-sized differences in the
 order of relaxation; ``march`` on Warp and on OpenCL run the same operations in
 the same order and agree to float32 rounding.  On a GPU, ``sweep`` and
@@ -156,6 +171,19 @@ WORKSPACE_CELLS = 1 << 22
 #: sweep was faster below 2,048 rows on 2k-vertex meshes (4.1 vs 5.1 ms for 1 row, 5.7 vs 7.4 ms
 #: for 256) and about even on 10k-vertex ones; lanes won at 2,048 rows on every mesh
 LANES_MIN_ROWS = 1024
+#: schedule="auto" on CUDA runs ``block`` for batches of at most this many rows; 0 = never (auto
+#: keeps ``sweep``/``lanes``).  Waits for a GPU timing: the Warp CPU only counts its passes
+BLOCK_SCHEDULE_MAX_ROWS = 0
+#: threads of the one thread block a row gets in the ``block`` schedule (CUDA; the Warp CPU runs
+#: one unless ``warp.config.enable_cpu_blocks``, which emulates them as cooperative fibers)
+BLOCK_THREADS = 256
+#: ``block`` schedule: thread t owns the contiguous Morton range [t m, (t + 1) m) (True) or the
+#: strided vertices t, t + BLOCK_THREADS, ... (False); lock-step emulation on 10k-vertex meshes:
+#: contiguous ranges need 1.2-4x fewer passes (they are surface patches a front crosses in one pass)
+BLOCK_CONTIGUOUS = True
+#: ``block`` schedule: the cap on passes (None: 4 n + 64, Bellman-Ford's bound with room for the
+#: rtol-sized re-improvements); a row that hits it raises RuntimeError
+BLOCK_MAX_PASSES = None
 _BIG = wp.constant(1.0e30)
 _HALF_BIG = wp.constant(0.5e30)
 _QUARTER_BIG = wp.constant(0.25e30)
@@ -792,6 +820,130 @@ _LANES_CAPPED = {r: wp.kernel(lanes_update_kernel.func, module="unique", module_
                               cuda_max_registers=r) for r in (64, 96, 128)}
 
 
+# ---------------------------------------------------------------------------- block schedule
+# One thread block per source row runs the whole propagation in one launch: Gauss-Seidel passes
+# over the row in place, a block-wide barrier after each, until a pass changes nothing.  No work
+# lists and no host round trips: for a handful of rows (farthest-point sampling) a sweep's
+# launch latency and work-list scan, not its update, were the cost.
+
+
+@wp.func_native("WP_TILE_SYNC();")
+def block_sync():
+    """Block-wide barrier (Warp's own tile barrier): ``__syncthreads()`` on CUDA, a fiber yield
+    on a CPU block emulated with ``warp.config.enable_cpu_blocks``, nothing for a one-thread
+    CPU block.  On CUDA it also makes every global write before it visible to the block."""
+    ...
+
+
+@wp.kernel
+def block_kernel(
+    src_ptr: wp.array(dtype=wp.int32), src_idx: wp.array(dtype=wp.int32),
+    ptr: wp.array(dtype=wp.int32), cab: wp.array(dtype=wp.vec2i), geo: wp.array(dtype=wp.vec4),
+    lbh: wp.array(dtype=wp.vec2),
+    relv_ptr: wp.array(dtype=wp.int32), relv: wp.array(dtype=wp.int32),
+    tri: int, rtol: float, inner: int, delta: float, contiguous: int, max_passes: int,
+    D: wp.array2d(dtype=float), dirty: wp.array2d(dtype=wp.int32), flag: wp.array2d(dtype=wp.int32),
+    passes: wp.array(dtype=wp.int32), evals: wp.array(dtype=wp.int32),
+):
+    # r = row (one thread block), lane = thread in the block; every lane reaches every barrier
+    # the same number of times (the loop exit reads one value after a barrier)
+    r, lane = wp.tid()
+    nl = wp.block_dim()
+    n = D.shape[1]
+    m = (n + nl - 1) / nl  # vertices a lane owns
+    v = lane
+    while v < n:
+        D[r, v] = _BIG
+        dirty[r, v] = -1
+        v += nl
+    if lane == 0:
+        # flag[r, p % 3]: some lane changed (or holds a value waiting for the threshold) in pass p
+        flag[r, 0] = 0
+        flag[r, 1] = 0
+        flag[r, 2] = 0
+        evals[r] = 0
+    block_sync()
+    for s in range(src_ptr[r] + lane, src_ptr[r + 1], nl):
+        u = src_idx[s]
+        D[r, u] = 0.0
+        # tick 0 (pass 0): the sources' neighbours are evaluated in pass 1
+        for e in range(relv_ptr[u], relv_ptr[u + 1]):
+            dirty[r, relv[e]] = 0
+    block_sync()
+    ev = int(0)
+    p = int(1)
+    while p <= max_passes:
+        if lane == 0:
+            # slot p + 1 was last read after the barrier of pass p - 2: free to clear
+            flag[r, (p + 1) % 3] = 0
+        thresh = wp.min(delta * float(p), _QUARTER_BIG)
+        # dirty ticks: pass * ITER + local iteration.  Local iteration 0 looks at every cell an input
+        # of which changed since the start of the previous pass; iteration i > 0 only at cells
+        # changed during iteration i - 1 or later.  A lane iterates its own vertices (alternating
+        # direction) until a local pass without a change, capped at ``inner`` (the block fast
+        # iterative method's iterate-the-block-to-convergence, here inside one thread)
+        tick0 = p * _ITER
+        active = int(0)
+        it = int(0)
+        while it < inner:
+            need = (p - 1) * _ITER
+            if it > 0:
+                need = tick0 + it - 1
+            moved = int(0)
+            for s in range(m):
+                ss = s
+                if it % 2 == 1:
+                    ss = m - 1 - s
+                v = lane + ss * nl
+                if contiguous != 0:
+                    v = lane * m + ss
+                if v < n:
+                    if dirty[r, v] >= need:
+                        old = D[r, v]
+                        best = old
+                        q0 = ptr[v]
+                        q1 = ptr[v + 1]
+                        ev += q1 - q0
+                        for q in range(q0, q1):
+                            ab = cab[q]
+                            gq = geo[q]
+                            bh = lbh[q]
+                            best = wp.min(best, corner_value_h(D[r, ab[0]], D[r, ab[1]], gq[0], gq[1], gq[2],
+                                                               gq[3], bh[0], bh[1], tri))
+                        if best < old - rtol * old:
+                            if best < thresh:
+                                D[r, v] = best
+                                moved = 1
+                                tick = tick0 + it
+                                for e in range(relv_ptr[v], relv_ptr[v + 1]):
+                                    dirty[r, relv[e]] = tick
+                            else:
+                                # Delta-stepping: beyond this pass's threshold, wait for the next
+                                active = 1
+                                if dirty[r, v] < tick0:
+                                    dirty[r, v] = tick0
+            if moved == 0:
+                break
+            active = 1
+            it += 1
+        if active != 0:
+            # every writer stores the same 1: the race is benign
+            flag[r, p % 3] = 1
+        block_sync()
+        # all lanes read the same slot after the barrier: they leave the loop together
+        if flag[r, p % 3] == 0:
+            break
+        p += 1
+    wp.atomic_add(evals, r, ev)
+    if lane == 0:
+        # pass count; max_passes + 1 = did not converge
+        passes[r] = p
+
+
+#: the ``block`` kernel compiled with fast math (CUDA only; see the sweep twins above)
+block_kernel_fast = wp.kernel(block_kernel.func, module="unique", module_options={"fast_math": True})
+
+
 @wp.func
 def emit_value(K: wp.array2d(dtype=float), transposed: int, i: int, v: int, symmetric: int,
                inv: wp.array(dtype=wp.int32)) -> float:
@@ -902,7 +1054,10 @@ def _source_csr(groups) -> tuple[np.ndarray, np.ndarray]:
 #: per-schedule defaults of (inner, delta_edges): ``sweep`` 2/2 was the fastest of the grid
 #: measured on an H100 (bench/results/bench_geodesics_cuda.md); ``lanes`` 2/2 was the fastest
 #: of its grid on an H200 (1/2, 2/2, 4/2, 8/2, 4/1.5, 4/3, 8/4; bench_geodesics_cuda_variants.md)
-_SCHEDULE_DEFAULTS = {"march": (1, 1.0), "sweep": (2, 2.0), "lanes": (2, 2.0)}
+_SCHEDULE_DEFAULTS = {"march": (1, 1.0), "sweep": (2, 2.0), "lanes": (2, 2.0), "block": (4, 4.0)}
+#: ``block`` 4/4: the fewest triangle evaluations at 21-38 passes in a lock-step emulation of
+#: 256 threads (one row, 10k-vertex sphere and tube; inner 8 without a threshold: 13-20 passes
+#: but 12-16 evaluations per corner instead of 6-9); to be timed on a GPU
 #: ``sweep`` defaults for batches of at most FEW_ROWS rows on CUDA (farthest-point sampling and
 #: other single-row queries): a GPU that is mostly idle gains from fewer, longer sweeps.  One row
 #: on an NVIDIA H100 (2026-12-13): 10k-vertex tube 3.62 ms at 4/4 vs 4.01 ms at 2/2, 10k sphere
@@ -917,8 +1072,9 @@ class Propagator:
     ----------
     topo : GeodesicTopology
     device : str or Device
-    schedule : {"auto", "march", "sweep", "lanes"}
-        ``auto``: on CUDA ``CUDA_AUTO_SCHEDULE`` (``lanes``, the fastest
+    schedule : {"auto", "march", "sweep", "lanes", "block"}
+        ``block``: one thread block per row, one launch (small batches; CUDA,
+        also runs on the Warp CPU).  ``auto``: on CUDA ``CUDA_AUTO_SCHEDULE`` (``lanes``, the fastest
         measured on a GPU; batches of fewer than ``LANES_MIN_ROWS`` rows run
         ``sweep``); ``march`` on the Warp CPU and
         on OpenCL.  The OpenCL twin implements ``march`` only.  ``sweep`` (one
@@ -947,8 +1103,10 @@ class Propagator:
                  delta_edges: float | None = None, threads: int | None = None):
         self.topo = topo
         self.dev: Device = resolve_device(device)
-        if schedule not in ("auto", "march", "sweep", "lanes"):
-            raise ValueError(f"schedule must be 'auto', 'march', 'sweep' or 'lanes', got {schedule!r}")
+        if schedule not in ("auto", "march", "sweep", "lanes", "block"):
+            raise ValueError(f"schedule must be 'auto', 'march', 'sweep', 'lanes' or 'block', got {schedule!r}")
+        #: auto on a GPU: batches of at most BLOCK_SCHEDULE_MAX_ROWS rows run ``block`` (read at run time)
+        self.auto_block = schedule == "auto" and self.dev.is_warp and self.dev.name != "cpu"
         #: auto on a GPU: batches of fewer than LANES_MIN_ROWS rows run ``sweep`` (``lanes`` puts
         #: 32 rows on one warp, so a few rows would leave most of the GPU idle)
         self.auto_small = False
@@ -980,6 +1138,7 @@ class Propagator:
         self._cl_march = None
         self._perm = None
         self._ws = None  # the kept sweep workspace (see _workspace)
+        self._block_ws = None  # the kept ``block`` launch and scratch (see _run_block)
         self._ws_lock = threading.Lock()
         self.last_sweeps = 0
         self.last_block_visits = 0.0
@@ -996,8 +1155,8 @@ class Propagator:
         delta_edges = d_delta if self._delta_arg is None else self._delta_arg
         if not isinstance(inner, (int, np.integer)) or inner < 1:
             raise ValueError(f"inner must be an int >= 1, got {inner!r}")
-        if schedule == "lanes" and inner >= ITER:
-            raise ValueError(f"inner must be < {ITER} for schedule='lanes', got {inner!r}")
+        if schedule in ("lanes", "block") and inner >= ITER:
+            raise ValueError(f"inner must be < {ITER} for schedule={schedule!r}, got {inner!r}")
         if not delta_edges > 0:
             raise ValueError(f"delta_edges must be > 0, got {delta_edges!r}")
         # the sweep threshold grows by delta per sweep (Meyer & Sanders' Delta-stepping buckets)
@@ -1005,6 +1164,8 @@ class Propagator:
 
     def schedule_for(self, rows: int) -> str:
         """The schedule a batch of ``rows`` source rows runs."""
+        if self.auto_block and 0 < rows <= BLOCK_SCHEDULE_MAX_ROWS:
+            return "block"
         if self.auto_small and rows < LANES_MIN_ROWS:
             return "sweep"
         return self.schedule
@@ -1068,6 +1229,8 @@ class Propagator:
         # the kept workspace (and its graph) serves one run at a time: runs of one Propagator
         # from several threads take turns
         with self._ws_lock:
+            if sched == "block":
+                return self._run_block(sp, si, tri, inner, delta)
             if sched == "lanes":
                 return self._run_lanes(sp, si, tri, inner, delta)
             return self._run_sweep(sp, si, tri, inner, delta)
@@ -1270,6 +1433,56 @@ class Propagator:
         # corner evaluations per (row, corner): the work relative to one Jacobi pass
         self.last_evals = float(ws.evals.numpy().astype(np.int64).sum()) / max(1, batch * self.topo.n_corners)
         return wp.clone(ws.D) if self._ws is ws else ws.D
+
+    def _run_block(self, sp, si, tri, inner, delta):
+        """``block``: one launch, one thread block of ``BLOCK_THREADS`` per row (see
+        :func:`block_kernel`); ``(rows, n)`` layout.  The recorded launch, the source buffers
+        and the scratch are kept for the next batch of the same size; the result is fresh."""
+        t, d = self._wtopo, self.dev.name
+        batch, n = sp.shape[0] - 1, self.topo.n
+        D = wp.empty((batch, n), dtype=wp.float32, device=d)
+        self.last_block_visits = 0.0
+        self.last_evals = None
+        if batch == 0:
+            self.last_sweeps = 0
+            return D
+        max_passes = int(BLOCK_MAX_PASSES) if BLOCK_MAX_PASSES is not None else 4 * n + 64
+        kern = self._fast(block_kernel, block_kernel_fast)
+        key = (batch, int(tri), inner, float(delta), max_passes, BLOCK_THREADS, bool(BLOCK_CONTIGUOUS), kern)
+        ws = self._block_ws
+        if ws is None or ws.key != key or ws.sid.shape[0] < max(1, si.size):
+            cab, geo, lbh = t.packed()
+            ws = types.SimpleNamespace(
+                key=key, spd=wp.empty(batch + 1, dtype=wp.int32, device=d),
+                sid=wp.empty(max(1, si.size, 4 * batch), dtype=wp.int32, device=d),
+                dirty=wp.empty((batch, n), dtype=wp.int32, device=d),
+                flag=wp.empty((batch, 3), dtype=wp.int32, device=d),
+                passes=wp.empty(batch, dtype=wp.int32, device=d),
+                evals=wp.empty(batch, dtype=wp.int32, device=d))
+            # recorded once: packing the arguments anew costs tens of microseconds a launch
+            ws.launch = wp.launch_tiled(kern, dim=[batch], block_dim=BLOCK_THREADS, device=d, record_cmd=True,
+                                        inputs=[ws.spd, ws.sid, t.ptr, cab, geo, lbh, t.relv_ptr, t.relv,
+                                                int(tri), self.rtol, int(inner), float(delta),
+                                                int(bool(BLOCK_CONTIGUOUS)), max_passes, D, ws.dirty, ws.flag,
+                                                ws.passes, ws.evals])
+            self._block_ws = ws if batch * n <= WORKSPACE_CELLS else None
+        ws.spd.assign(sp)
+        if si.size:
+            wp.copy(ws.sid, wp.array(si, dtype=wp.int32, device="cpu"), count=si.size)
+        ws.launch.set_param_by_name("D", D)
+        ws.launch.launch()
+        P = ws.passes.numpy()
+        worst = int(P.max())
+        if worst > max_passes:
+            bad = np.flatnonzero(P > max_passes)
+            raise RuntimeError(f"geodesic block schedule did not converge in {max_passes} passes "
+                               f"(rows {bad[:8].tolist()}{' ...' if bad.size > 8 else ''}; BLOCK_MAX_PASSES)")
+        # passes of the slowest row, counting the last one that found nothing to change
+        self.last_sweeps = worst
+        # every pass looks at each of a row's vertices once: visits per row = passes (mean)
+        self.last_block_visits = float(P.mean())
+        self.last_evals = float(ws.evals.numpy().astype(np.int64).sum()) / max(1, batch * self.topo.n_corners)
+        return D
 
     def _run_cl(self, sp, si, tri):
         import pyopencl as cl

@@ -13,6 +13,10 @@ from canonforms.retrieval import CMBOF
 from canonforms.retrieval.cmbof import mirror_permutations
 from canonforms.retrieval.features import Codebook, depth_to_uint8, sift_descriptors
 from canonforms.retrieval.views import rotation_permutations, symmetry_permutations
+from conftest import BACKENDS
+
+#: host-side references run on the first test backend (the GPU box's Warp has no CPU compiler)
+HOST = BACKENDS[0]
 
 RES, WORDS = 128, 64  # small settings: the full ones (256, 1500) are exercised by the bench
 
@@ -60,7 +64,7 @@ def _view_depth(res=96):
     from canonforms.retrieval.pose import normalise
 
     m = normalise(_bumpy(1, sub=2))[0]
-    return render_depth(m.V, m.F, [[0.3, 0.5, 0.8]], resolution=res, device="cpu")[0]
+    return render_depth(m.V, m.F, [[0.3, 0.5, 0.8]], resolution=res, device=HOST)[0]
 
 
 def test_sift_descriptors_views_and_cap():
@@ -255,7 +259,7 @@ def test_cmbof_bad_input(shapes):
 def test_pipeline_on_every_backend(device, shapes):
     """Render and match on each backend: descriptors agree with the CPU's, matching with numpy."""
     kw = dict(resolution=RES, n_words=WORDS, pose="pca", progress=False)
-    ref = CMBOF(device="cpu", **kw)
+    ref = CMBOF(device=HOST, **kw)
     H_cpu = ref.fit_transform(shapes[:3])
     cm = CMBOF(device=device, **kw)
     cm.codebook_ = ref.codebook_
@@ -286,7 +290,7 @@ def test_mirror_permutation_matches_opencv_on_first_octave():
     from canonforms.retrieval.views import view_directions
 
     m = normalise(_bumpy(2))[0]
-    imgs = depth_to_uint8(render_depth(m.V, m.F, view_directions()[:30], resolution=256, device="cpu"))
+    imgs = depth_to_uint8(render_depth(m.V, m.F, view_directions()[:30], resolution=256, device=HOST))
     sift = cv2.SIFT_create()
     n_first, close, first_d = 0, [], None
     for im in imgs:

@@ -471,14 +471,14 @@ def test_reuse_all_pairs_computes_once_and_returns_private_copies(monkeypatch):
 
     monkeypatch.setattr(G.GeodesicSolver, "all_pairs", counting)
     with G.reuse_all_pairs() as memo:
-        A = G.geodesic_distances(V, F, device="cpu")
+        A = G.geodesic_distances(V, F, device=BACKENDS[0])
         A[0, 1] = -1.0  # a caller writing into its matrix must not change the memo
-        B = G.geodesic_distances(V, F, device="cpu")
-        C = G.geodesic_distances(V, F, device="cpu", method="graph")
+        B = G.geodesic_distances(V, F, device=BACKENDS[0])
+        C = G.geodesic_distances(V, F, device=BACKENDS[0], method="graph")
     assert len(calls) == 2 and memo.hits == 1
     assert B[0, 1] > 0 and np.array_equal(B, B.T)
     assert not np.array_equal(B, C)
-    G.geodesic_distances(V, F, device="cpu")  # outside the block: computed again
+    G.geodesic_distances(V, F, device=BACKENDS[0])  # outside the block: computed again
     assert len(calls) == 3
 
 
@@ -633,3 +633,136 @@ def test_kept_workspace_is_safe_across_threads(device):
     with ThreadPoolExecutor(4) as ex:
         rows = list(ex.map(lambda s: geo.propagate(p, np.array([s]))[0], range(12)))
     np.testing.assert_allclose(np.stack(rows), ref, rtol=1e-4, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- block schedule
+
+_NO_BLOCK_TWIN = "schedule='block' is Warp only: the OpenCL twin implements march (no block twin needed)"
+
+
+def _block_threads_variants(device):
+    """(threads, contiguous, cooperative CPU fibers) to run: on the Warp CPU the block is one
+    thread unless warp.config.enable_cpu_blocks emulates it (fibers swapping at the barrier),
+    which exercises the barrier/flag protocol with many threads; on CUDA real thread blocks."""
+    if device == "cpu":
+        return [(256, True, False), (64, True, True), (37, False, True)]
+    return [(256, True, False), (64, False, False)]
+
+
+def test_block_schedule_matches_march(device, rng, monkeypatch):
+    if device.startswith("opencl"):
+        pytest.skip(_NO_BLOCK_TWIN)
+    import warp as wp
+
+    from canonforms.kernels import geodesic as geo
+
+    Vb, Fb = icosphere(2)
+    Vb = Vb * (1.0 + 0.1 * rng.uniform(-1, 1, (len(Vb), 1)))
+    meshes = {"bumpy sphere": (Vb, Fb), "sphere642": icosphere(3),
+              "jittered flat": flat_mesh(jittered_grid(17, 15, rng)), "obtuse": obtuse_strip_mesh(16, 20)}
+    meshes.update({k: v for k, v in _topology_meshes(rng).items() if k in ("degenerate", "boundary", "nonmanifold")})
+    for threads, contiguous, fibers in _block_threads_variants(device):
+        monkeypatch.setattr(geo, "BLOCK_THREADS", threads)
+        monkeypatch.setattr(geo, "BLOCK_CONTIGUOUS", contiguous)
+        monkeypatch.setattr(wp.config, "enable_cpu_blocks", fibers)
+        for name, (V, F) in meshes.items():
+            n = len(V)
+            # 1, 3 and 33 rows: one block, a few, more than a warp of blocks
+            for k in (1, 3, 33):
+                src = (np.arange(k) * 7 + 2) % n
+                Dm = GeodesicSolver(V, F, device=device, schedule="march").distances(src)
+                s = GeodesicSolver(V, F, device=device, schedule="block")
+                Db = s.distances(src)
+                msg = f"{name}, {k} rows, {threads} threads, contiguous={contiguous}, fibers={fibers}"
+                np.testing.assert_array_equal(np.isinf(Db), np.isinf(Dm), err_msg=msg)
+                np.testing.assert_allclose(Db, Dm, rtol=1e-4, atol=1e-6, err_msg=msg)
+                assert s._prop.last_sweeps >= 1 and s._prop.last_evals > 0
+        # the local-iteration and threshold logic under other settings: one local pass, a
+        # threshold below an edge, no threshold at all
+        topo = geo.build_topology(Vb, Fb)
+        src = np.arange(0, 162, 4)
+        Dm = GeodesicSolver(Vb, Fb, device=device, schedule="march").distances(src)
+        for inner, delta in [(1, 0.5), (2, 3.0), (8, 1e9)]:
+            p = geo.Propagator(topo, device, schedule="block", inner=inner, delta_edges=delta)
+            np.testing.assert_allclose(geo.propagate(p, src), Dm, rtol=1e-4, atol=1e-6,
+                                       err_msg=f"inner={inner} delta={delta} threads={threads}")
+
+
+def test_block_schedule_disconnected_graph_groups_and_layout(device, rng):
+    if device.startswith("opencl"):
+        pytest.skip(_NO_BLOCK_TWIN)
+    from canonforms.kernels import geodesic as geo
+
+    V1, F1 = icosphere(1)
+    V = np.concatenate([V1, V1 + [5.0, 0.0, 0.0]])
+    F = np.concatenate([F1, F1 + len(V1)])
+    n1 = len(V1)
+    for method in ("fmm", "graph"):
+        D = GeodesicSolver(V, F, method=method, device=device, schedule="block").distances(np.arange(2 * n1))
+        assert np.all(np.isinf(D[:n1, n1:])) and np.all(np.isinf(D[n1:, :n1]))
+        assert np.all(np.isfinite(D[:n1, :n1])) and np.all(np.isfinite(D[n1:, n1:]))
+        np.testing.assert_allclose(D[:n1, :n1], D[n1:, n1:], rtol=1e-5, atol=1e-6)
+    # graph mode (tri = 0) is the edge-graph metric, groups marched at once
+    Vg, Fg = flat_mesh(jittered_grid(13, 11, rng))
+    Vg[:, 2] = rng.normal(0, 0.3, len(Vg))
+    src = rng.choice(len(Vg), 6, replace=False)
+    G = GeodesicSolver(Vg, Fg, method="graph", device=device, schedule="block").distances(src)
+    np.testing.assert_allclose(G, csgraph.dijkstra(edge_adjacency(Vg, Fg), indices=src), rtol=1e-5, atol=1e-6)
+    groups = [list(src[:3]), [int(src[3])], list(src[4:])]
+    Gg = GeodesicSolver(Vg, Fg, method="graph", device=device, schedule="block").distances(groups)
+    np.testing.assert_allclose(Gg, np.stack([G[:3].min(0), G[3], G[4:].min(0)]), rtol=1e-6)
+    # (rows, n) layout like sweep; a kept workspace hands out a fresh result every run
+    Vs, Fs = icosphere(2)
+    topo = geo.build_topology(Vs, Fs)
+    ref = GeodesicSolver(Vs, Fs, device=device, schedule="march").distances([3, 100])
+    p = geo.Propagator(topo, device, schedule="block")
+    a = p.run(np.array([topo.inv[3]]))
+    a_host = a.numpy().copy()
+    b = p.run(np.array([topo.inv[100]]))
+    assert not p.transposed and a.shape == (1, 162) and a is not b and p._block_ws is not None
+    np.testing.assert_array_equal(a.numpy(), a_host)
+    for row, r in ((a_host[0], 0), (b.numpy()[0], 1)):
+        np.testing.assert_allclose(row[topo.inv], ref[r], rtol=1e-4, atol=1e-6)
+
+
+def test_block_schedule_pass_cap_raises(device, monkeypatch):
+    if device.startswith("opencl"):
+        pytest.skip(_NO_BLOCK_TWIN)
+    from canonforms.kernels import geodesic as geo
+
+    V, F = icosphere(2)
+    topo = geo.build_topology(V, F)
+    monkeypatch.setattr(geo, "BLOCK_MAX_PASSES", 2)
+    p = geo.Propagator(topo, device, schedule="block", inner=1)
+    with pytest.raises(RuntimeError, match="did not converge in 2 passes"):
+        p.run(np.array([0, 80]))
+    monkeypatch.setattr(geo, "BLOCK_MAX_PASSES", None)
+    p.run(np.array([0, 80]))  # the default cap: converges
+    assert 2 < p.last_sweeps < 4 * 162 + 64
+
+
+def test_block_schedule_auto_flag_and_bad_inputs(device, monkeypatch):
+    if device.startswith("opencl"):
+        pytest.skip(_NO_BLOCK_TWIN)
+    from canonforms.kernels import geodesic as geo
+
+    V, F = icosphere(2)
+    topo = geo.build_topology(V, F)
+    ref = geo.propagate(geo.Propagator(topo, device, schedule="march"), np.arange(40))
+    # auto uses block only on CUDA and only for batches of at most BLOCK_SCHEDULE_MAX_ROWS rows
+    monkeypatch.setattr(geo, "BLOCK_SCHEDULE_MAX_ROWS", 8)
+    if device == "cpu":
+        assert geo.Propagator(topo, device).schedule_for(1) == "march"
+    p = geo.Propagator(topo, device, schedule="lanes")
+    p.auto_block = True  # what "auto" sets on CUDA
+    for rows, sched in ((1, "block"), (8, "block"), (9, "lanes"), (40, "lanes")):
+        assert p.schedule_for(rows) == sched
+        np.testing.assert_allclose(geo.propagate(p, np.arange(rows)), ref[:rows], rtol=1e-4, atol=1e-6,
+                                   err_msg=f"{rows} rows ({sched})")
+    monkeypatch.setattr(geo, "BLOCK_SCHEDULE_MAX_ROWS", 0)
+    assert p.schedule_for(1) == "lanes"
+    with pytest.raises(ValueError, match="inner"):
+        geo.Propagator(topo, device, schedule="block", inner=64)
+    if any(d.startswith("opencl") for d in BACKENDS):
+        with pytest.raises(ValueError, match="march"):
+            geo.Propagator(topo, "opencl:0", schedule="block")
