@@ -249,10 +249,13 @@ def main():
         import canonforms.kernels.smacof as smacof_kernels
 
         fast_default = smacof_kernels.FAST_MATH_ON_CUDA
-        for storage in ("float32", "float16", "float32_precise"):
-            # float32_precise: the pass without fast math (what ran on CUDA before session 3)
+        regs_default = smacof_kernels.GUTTMAN_MAX_REGISTERS
+        for storage in ("float32", "float16", "float32_precise", "float32_regs128", "float32_regs96"):
+            # float32_precise: the pass without fast math (what ran on CUDA before session 3);
+            # float32_regsN: the fast pass with a register cap of N (CUDA only)
             smacof_kernels.FAST_MATH_ON_CUDA = fast_default and storage != "float32_precise"
-            if storage == "float32_precise" and not dev.name.startswith("cuda"):
+            smacof_kernels.GUTTMAN_MAX_REGISTERS = int(storage[12:]) if "_regs" in storage else regs_default
+            if storage != "float32" and storage != "float16" and not dev.name.startswith("cuda"):
                 continue
             op = GuttmanOperator(D, device=dev, max_iter=100, storage=storage.split("_")[0])
             op.run(X0, max_iter=1, rtol=0.0)
@@ -264,6 +267,7 @@ def main():
             large[f"ls_mds_100_iter_n15000{tag16}_stress1"] = [float(np.sqrt(hist[-1, 0] / hist[-1, 1]))] * 3
             del op
         smacof_kernels.FAST_MATH_ON_CUDA = fast_default
+        smacof_kernels.GUTTMAN_MAX_REGISTERS = regs_default
         if dev.is_warp:
             # classical scaling alone with D already on the device (the classic_mds GPU path), vs host eigsh
             from canonforms.canon.mds import classical_scaling

@@ -198,8 +198,19 @@ wp.overload(_guttman_rows, {"D": wp.array2d(dtype=wp.float16)})
 _guttman_rows_fast = wp.kernel(_guttman_rows.func, module="unique", module_options={"fast_math": True})
 wp.overload(_guttman_rows_fast, {"D": wp.array2d(dtype=wp.float32)})
 wp.overload(_guttman_rows_fast, {"D": wp.array2d(dtype=wp.float16)})
+#: register-capped fast-math passes (``__maxnreg__``): the pass uses 204 registers a thread on an
+#: NVIDIA H100, so one 256-thread block runs an SM; a cap of 128 fits two (at the price of spills)
+_GUTTMAN_CAPPED = {}
+for _regs in (128, 96):
+    _GUTTMAN_CAPPED[_regs] = wp.kernel(_guttman_rows.func, module="unique", module_options={"fast_math": True},
+                                       cuda_max_registers=_regs)
+    wp.overload(_GUTTMAN_CAPPED[_regs], {"D": wp.array2d(dtype=wp.float32)})
+    wp.overload(_GUTTMAN_CAPPED[_regs], {"D": wp.array2d(dtype=wp.float16)})
 #: use the fast-math pass on CUDA (set False to run the precise one there)
 FAST_MATH_ON_CUDA = True
+#: register cap of the CUDA pass: None (the compiler's choice, measured), 128 or 96 (not yet
+#: timed: bench_smacof.py --large times both as the ``float32_regs*`` rows)
+GUTTMAN_MAX_REGISTERS = None
 
 
 @wp.kernel
@@ -729,7 +740,8 @@ class _WarpImpl:
     def step(self, D, W, X_in, scale, X_out, dscale=1.0):
         gpu = self.d.startswith("cuda")
         wp.launch_tiled(
-            _guttman_rows_fast if gpu and FAST_MATH_ON_CUDA else _guttman_rows,
+            (_GUTTMAN_CAPPED.get(GUTTMAN_MAX_REGISTERS, _guttman_rows_fast) if gpu and FAST_MATH_ON_CUDA
+             else _guttman_rows),
             dim=[self.nblk],
             inputs=[D, float(dscale), W if W is not None else self.dummy_w, int(W is not None), X_in, float(scale),
                     self.state, X_out, self.rowstat, int(not gpu)],

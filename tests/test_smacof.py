@@ -382,7 +382,8 @@ def test_guttman_pass_variants(device, rng, n):
     Xr, sr, qr = _reference_step(D, X)
     Dw = wp.array(D.astype(np.float32), dtype=wp.float32, device=device)
     Xw = wp.array(X.astype(np.float32), dtype=wp.vec3, device=device)
-    for kern, compensated in ((sm._guttman_rows, 0), (sm._guttman_rows_fast, 0), (sm._guttman_rows_fast, 1)):
+    for kern, compensated in ((sm._guttman_rows, 0), (sm._guttman_rows_fast, 0), (sm._guttman_rows_fast, 1),
+                              (sm._GUTTMAN_CAPPED[128], 0)):
         out = wp.zeros(n, dtype=wp.vec3, device=device)
         rowstat = wp.zeros((n, 2), dtype=wp.float32, device=device)
         state = wp.array(np.array([-1], np.int32), dtype=wp.int32, device=device)
