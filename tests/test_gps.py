@@ -75,3 +75,13 @@ def test_zero_area_vertex_is_a_clear_error():
     V = np.vstack([V, [[9.0, 9.0, 9.0]]])  # unreferenced vertex: zero mass
     with pytest.raises(ValueError, match="zero area"):
         gps_embedding(V, F)
+
+
+def test_repeatable_on_a_symmetric_shape():
+    # a sphere's first non-trivial eigenspace is three-fold degenerate: the basis ARPACK returns
+    # depends on its start vector, which is fixed, so repeated calls agree exactly
+    s = trimesh.creation.icosphere(subdivisions=3)
+    V, F = np.asarray(s.vertices), np.asarray(s.faces)
+    X0 = gps_embedding(V, F)
+    for _ in range(2):
+        np.testing.assert_array_equal(gps_embedding(V, F), X0)

@@ -69,8 +69,11 @@ def laplace_beltrami_eigenpairs(V, F, k: int, *, skip_constant: bool = True):
     # shift-invert just below 0: L - sigma M is then positive definite
     # (relative to the spectrum's top, about L_ii / m_i; lambda_1 is ~1/n of that)
     sigma = -1e-8 * float(L.diagonal().mean() / mdiag.mean())
+    # a fixed start vector: ARPACK's own is random, which makes the basis of a near-degenerate
+    # eigenspace (a symmetric shape) differ from run to run
+    v0 = np.random.default_rng(0).uniform(-1.0, 1.0, n)
     try:
-        evals, evecs = sla.eigsh(L.tocsc(), k=want, M=M, sigma=sigma, which="LM")
+        evals, evecs = sla.eigsh(L.tocsc(), k=want, M=M, sigma=sigma, which="LM", v0=v0)
     except (sla.ArpackNoConvergence, RuntimeError):
         A = L.toarray()
         import scipy.linalg as la
