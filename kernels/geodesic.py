@@ -1377,13 +1377,15 @@ class Propagator:
             ws = self._scratch(wp.empty((batch, n), dtype=wp.float32, device=d),
                                wp.empty((batch, n), dtype=wp.int32, device=d), batch, nblk, max_sweeps)
             ws.launches = self._sweep_launches(
-                ws, (batch, nchunk), chunk, self._fast(sweep_update_kernel, sweep_update_kernel_fast), nthreads, [
+                ws, (batch, nchunk), chunk, update, nthreads, [
                     ws.kbuf, inner, BLOCK, nthreads, float(delta), ws.count, ws.items, t.ptr, t.ca, t.cb,
                     t.cc, t.cx, t.cy, t.la, t.lb, t.relv_ptr, t.relv, int(tri), self.rtol,
                     ws.D, ws.stamp, ws.pend, ws.dirty])
             return ws
 
-        ws, reused = self._workspace(("sweep", batch, int(tri), inner, float(delta)), batch * n, make)
+        update = self._fast(sweep_update_kernel, sweep_update_kernel_fast)
+        # the kernel is part of the key: the module flags may change between runs
+        ws, reused = self._workspace(("sweep", batch, int(tri), inner, float(delta), update), batch * n, make)
         # dirty tick 1: every cell is evaluated the first time its block is visited
         spd, sid = self._reset(ws, 1, sp, si)
         wp.launch(sweep_seed_kernel, dim=batch, device=d, inputs=[spd, sid, BLOCK, ws.D, ws.stamp])
@@ -1414,15 +1416,15 @@ class Propagator:
             cab, geo, lbh = t.packed()
             # recorded launches (packing 25 arguments anew costs more host time per launch than a
             # sweep's GPU work at n = 2.5k); the sweep number and threshold come from the device
-            fast = _LANES_CAPPED.get(LANES_MAX_REGISTERS, lanes_update_kernel_fast)
             ws.launches = self._sweep_launches(
-                ws, (groups, nchunk), chunk, self._fast(lanes_update_kernel, fast), nthreads, [
+                ws, (groups, nchunk), chunk, update, nthreads, [
                     ws.kbuf, inner, BLOCK, LANES, nwarps, batch, float(delta), ws.count, ws.items, t.ptr, cab, geo,
                     lbh, t.relv_ptr, t.relv, int(tri), self.rtol, ws.D, ws.stamp, ws.pend, ws.dirty,
                     ws.evals])
             return ws
 
-        ws, reused = self._workspace(("lanes", batch, int(tri), inner, float(delta)), width * n, make)
+        update = self._fast(lanes_update_kernel, _LANES_CAPPED.get(LANES_MAX_REGISTERS, lanes_update_kernel_fast))
+        ws, reused = self._workspace(("lanes", batch, int(tri), inner, float(delta), update), width * n, make)
         # tick of sweep 1: every cell of a block visited in sweep 2 is evaluated once
         spd, sid = self._reset(ws, ITER, sp, si)
         if reused:
