@@ -11,9 +11,9 @@ models (pipelined throughput and per-model latency, 24 symmetries).  Prints
 one JSON object and writes it to ``--out/gpu_quick_<device>.json``.  The
 micro-benchmarks (bench_geodesics.py, bench_smacof.py, bench_cmbof.py) are
 the full measurements; this is their quick subset.  ``--device-paths``
-switches on, for the run, the CUDA paths still waiting for a GPU check
-(device classical scaling, device pose scores): run it after their CUDA tests
-(``bash bench/gpu_run.sh quick`` does both, then the default paths).
+switches on, for the run, the CUDA paths that once waited for a GPU check
+(device classical scaling, device pose scores; both on by default since an
+H100 run on 2026-12-13, so the flag now only names the result file).
 """
 import argparse
 import datetime
