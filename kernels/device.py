@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import re
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -176,6 +177,7 @@ def opencl_context(index: int = 0):
 
 
 _CL_DIR = Path(__file__).resolve().parent / "cl"
+_INCLUDE = re.compile(r'^#include "([A-Za-z0-9_.]+)"[ \t]*$', re.M)
 
 
 @functools.lru_cache(maxsize=None)
@@ -187,7 +189,9 @@ def _opencl_program_cached(index: int, filename: str, defines: tuple):
     if not path.is_file():
         raise FileNotFoundError(f"OpenCL source {path} not found")
     header = "".join(f"#define {k} {v}\n" for k, v in defines)
-    src = header + path.read_text()
+    # ``#include "x.h"`` lines are replaced by kernels/cl/x.h, so the program text (and with it
+    # pyopencl's binary cache key) holds every shared piece it uses
+    src = header + _INCLUDE.sub(lambda m: (_CL_DIR / m.group(1)).read_text(), path.read_text())
     try:
         return cl.Program(ctx, src).build(options=["-cl-std=CL1.2"])
     except cl.RuntimeError as exc:  # keep the build log: it is the only useful part

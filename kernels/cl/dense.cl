@@ -10,6 +10,7 @@
 // tree reduction in local memory (the same scheme as the Warp kernel).
 
 #define NACC (ROWS * WIDTH)
+#include "reduce.h"
 
 __kernel void block_matvec_rows(__global const float *A, __global const float *X, __global float *Y,
                                 const int r, const int n)
@@ -27,23 +28,10 @@ __kernel void block_matvec_rows(__global const float *A, __global const float *X
         for (int c = 0; c < WIDTH; ++c) xj[c] = X[(size_t)j * WIDTH + c];
         for (int q = 0; q < ROWS; ++q) {
             const float a_ij = A[(size_t)ri[q] * (size_t)n + (size_t)j];
-            for (int c = 0; c < WIDTH; ++c) {
-                // Kahan: comp keeps the low-order bits the float sum drops
-                const int a = q * WIDTH + c;
-                const float y = a_ij * xj[c] - comp[a];
-                const float t = s[a] + y;
-                comp[a] = (t - s[a]) - y;
-                s[a] = t;
-            }
+            for (int c = 0; c < WIDTH; ++c) kahan_add(&s[q * WIDTH + c], &comp[q * WIDTH + c], a_ij * xj[c]);
         }
     }
-    for (int a = 0; a < NACC; ++a) red[a * MAX_WG + lane] = s[a] - comp[a];
-    barrier(CLK_LOCAL_MEM_FENCE);
-    for (int step = wg / 2; step > 0; step >>= 1) {
-        if (lane < step)
-            for (int a = 0; a < NACC; ++a) red[a * MAX_WG + lane] += red[a * MAX_WG + lane + step];
-        barrier(CLK_LOCAL_MEM_FENCE);
-    }
+    tree_reduce(red, s, comp, NACC, lane, wg);
     if (lane == 0) {
         for (int q = 0; q < ROWS; ++q) {
             const int i = i0 + q;

@@ -19,6 +19,7 @@ typedef float acc_t;
 
 #define NACC (5 * ROWS)
 #define MAX_WG 256
+#include "reduce.h"
 
 __kernel void guttman_rows(
     __global const float *D, __global const float *W, const int weighted, const int n,
@@ -49,23 +50,10 @@ __kernel void guttman_rows(
             const float ratio = d > 0.0f ? w * delta / d : 0.0f;
             const float e = delta - d;
             float v[5] = {ratio * d0, ratio * d1, ratio * d2, w * e * e, w * d * d};
-            for (int c = 0; c < 5; ++c) {
-                // Kahan: comp keeps the low-order bits the float sum drops
-                const int a = 5 * r + c;
-                const float y = v[c] - comp[a];
-                const float t = s[a] + y;
-                comp[a] = (t - s[a]) - y;
-                s[a] = t;
-            }
+            for (int c = 0; c < 5; ++c) kahan_add(&s[5 * r + c], &comp[5 * r + c], v[c]);
         }
     }
-    for (int a = 0; a < NACC; ++a) red[a * MAX_WG + lane] = s[a] - comp[a];
-    barrier(CLK_LOCAL_MEM_FENCE);
-    for (int step = wg / 2; step > 0; step >>= 1) {
-        if (lane < step)
-            for (int a = 0; a < NACC; ++a) red[a * MAX_WG + lane] += red[a * MAX_WG + lane + step];
-        barrier(CLK_LOCAL_MEM_FENCE);
-    }
+    tree_reduce(red, s, comp, NACC, lane, wg);
     if (lane == 0) {
         for (int r = 0; r < ROWS; ++r) {
             const int i = i0 + r;
@@ -95,22 +83,10 @@ __kernel void matvec3_rows(
         const float y[3] = {Y[3 * j], Y[3 * j + 1], Y[3 * j + 2]};
         for (int r = 0; r < ROWS; ++r) {
             const float aij = A[(size_t)ri[r] * (size_t)n + (size_t)j];
-            for (int c = 0; c < 3; ++c) {
-                const int a = 3 * r + c;
-                const float v = aij * y[c] - comp[a];
-                const float t = s[a] + v;
-                comp[a] = (t - s[a]) - v;
-                s[a] = t;
-            }
+            for (int c = 0; c < 3; ++c) kahan_add(&s[3 * r + c], &comp[3 * r + c], aij * y[c]);
         }
     }
-    for (int a = 0; a < 3 * ROWS; ++a) red[a * MAX_WG + lane] = s[a] - comp[a];
-    barrier(CLK_LOCAL_MEM_FENCE);
-    for (int step = wg / 2; step > 0; step >>= 1) {
-        if (lane < step)
-            for (int a = 0; a < 3 * ROWS; ++a) red[a * MAX_WG + lane] += red[a * MAX_WG + lane + step];
-        barrier(CLK_LOCAL_MEM_FENCE);
-    }
+    tree_reduce(red, s, comp, 3 * ROWS, lane, wg);
     if (lane == 0) {
         for (int r = 0; r < ROWS; ++r) {
             const int i = i0 + r;
