@@ -71,6 +71,7 @@ from typing import Any
 
 import numpy as np
 
+from .dense import _kahan_add  # compensated summation, generic over the accumulator type
 from .device import Device, opencl_context, opencl_has_fp64, opencl_program, resolve_device, warp
 
 wp = warp()
@@ -94,15 +95,6 @@ BLOCK = 256
 ROWS = wp.constant(4)
 
 _vec20 = wp.types.vector(length=20, dtype=wp.float32)
-
-
-@wp.func
-def _kahan(s: _vec20, c: _vec20, v: _vec20):
-    # compensated summation: c carries the low-order bits lost in s + v
-    y = v - c
-    t = s + y
-    c = (t - s) - y
-    return t, c
 
 
 @wp.kernel
@@ -170,7 +162,7 @@ def _guttman_rows(
             v[5 * r + 3] = w * e * e
             v[5 * r + 4] = w * d * d
         if compensated != 0:
-            s, c = _kahan(s, c, v)
+            s, c = _kahan_add(s, c, v)
         else:
             # a GPU thread adds only n / BLOCK terms before the tree reduction: plain float32
             s = s + v
@@ -249,7 +241,7 @@ def _matvec3_rows(
             v[5 * r + 0] = a * yj[0]
             v[5 * r + 1] = a * yj[1]
             v[5 * r + 2] = a * yj[2]
-        s, c = _kahan(s, c, v)
+        s, c = _kahan_add(s, c, v)
         j += stride
     total = wp.tile_sum(wp.tile(s - c, preserve_type=True))
     if lane == 0:
