@@ -1385,7 +1385,7 @@ class Propagator:
 
         update = self._fast(sweep_update_kernel, sweep_update_kernel_fast)
         # the kernel is part of the key: the module flags may change between runs
-        ws, reused = self._workspace(("sweep", batch, int(tri), inner, float(delta), update), batch * n, make)
+        ws, _ = self._workspace(("sweep", batch, int(tri), inner, float(delta), update), batch * n, make)
         # dirty tick 1: every cell is evaluated the first time its block is visited
         spd, sid = self._reset(ws, 1, sp, si)
         wp.launch(sweep_seed_kernel, dim=batch, device=d, inputs=[spd, sid, BLOCK, ws.D, ws.stamp])
