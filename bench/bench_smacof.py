@@ -31,6 +31,7 @@ import datetime
 import json
 import os
 import platform
+import re
 import statistics
 import time
 from pathlib import Path
@@ -96,6 +97,20 @@ def numpy_smacof(D, X, iters, metric=True):
     return X, float(np.sqrt(((D - d) ** 2).sum() / (d**2).sum()))
 
 
+def parse_pass_variant(text):
+    """``rR[uU][tT][mM]`` (e.g. ``r4u2t256m128``) -> the kernels.smacof flags of that CUDA pass."""
+    m = re.fullmatch(r"r(\d+)(?:u(\d+))?(?:t(\d+))?(?:m(\d+))?", text)
+    if not m:
+        raise ValueError(f"pass variant {text!r} is not rR[uU][tT][mM]")
+    r, u, t, mr = m.groups()
+    v = {"GUTTMAN_CUDA_ROWS": int(r), "GUTTMAN_CUDA_UNROLL": int(u or 1)}
+    if t:
+        v["GUTTMAN_CUDA_BLOCK"] = int(t)
+    if mr:
+        v["GUTTMAN_MAX_REGISTERS"] = int(mr)
+    return v
+
+
 def timeit(fn, repeat):
     ts = []
     for _ in range(repeat):
@@ -118,8 +133,15 @@ def main():
                     help="on a GPU, time every non-metric (form, isotonic) variant or only the default")
     ap.add_argument("--tag", default="", help="suffix for the result files (several runs on one device)")
     ap.add_argument("--large", action="store_true")
+    ap.add_argument("--pass-variants", nargs="*", default=["r4u1", "r2u1", "r2u2", "r4u2", "r2u4", "r4u4",
+                                                              "r8u1", "r8u2", "r4u1t128", "r4u2t512", "r4u1m128"],
+                    help="CUDA Guttman pass forms timed with --large: rR[uU][tT][mM] = R rows a block, "
+                         "U columns a trip, T threads a block, register cap M")
     ap.add_argument("--accelerated", action="store_true",
                     help="time accelerated MDS (10 and 20 landmarks) on a 10k-vertex mesh (also part of --large)")
+    ap.add_argument("--fps-variants", nargs="*", default=["auto"],
+                    help="CUDA, with --accelerated/--large: farthest-point sampling settings timed end to end: "
+                         "auto, sweep:INNER:DELTA, block:INNER:DELTA[:THREADS]")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     args = ap.parse_args()
 
@@ -248,26 +270,38 @@ def main():
         D, X0 = _problem(15000)
         import canonforms.kernels.smacof as smacof_kernels
 
-        fast_default = smacof_kernels.FAST_MATH_ON_CUDA
-        regs_default = smacof_kernels.GUTTMAN_MAX_REGISTERS
-        for storage in ("float32", "float16", "float32_precise", "float32_regs128", "float32_regs96"):
+        flags = ("FAST_MATH_ON_CUDA", "GUTTMAN_MAX_REGISTERS", "GUTTMAN_CUDA_ROWS", "GUTTMAN_CUDA_UNROLL",
+                 "GUTTMAN_CUDA_BLOCK")
+        defaults = {f: getattr(smacof_kernels, f) for f in flags}
+        cases = [("float32", {}), ("float16", {}), ("float32_precise", {"FAST_MATH_ON_CUDA": False})]
+        if dev.name.startswith("cuda"):
+            cases += [(f"float32_{v}", parse_pass_variant(v)) for v in args.pass_variants]
+        for label, setting in cases:
             # float32_precise: the pass without fast math (what ran on CUDA before session 3);
-            # float32_regsN: the fast pass with a register cap of N (CUDA only)
-            smacof_kernels.FAST_MATH_ON_CUDA = fast_default and storage != "float32_precise"
-            smacof_kernels.GUTTMAN_MAX_REGISTERS = int(storage[12:]) if "_regs" in storage else regs_default
-            if storage != "float32" and storage != "float16" and not dev.name.startswith("cuda"):
+            # float32_rRuUtTmM: the CUDA pass with R rows a block, U columns a trip, T threads a
+            # block and a register cap of M (kernels.smacof.guttman_pass_kernel)
+            if label not in ("float32", "float16") and not dev.name.startswith("cuda"):
                 continue
-            op = GuttmanOperator(D, device=dev, max_iter=100, storage=storage.split("_")[0])
-            op.run(X0, max_iter=1, rtol=0.0)
-            # check_every = 101: the 101 passes are queued without a host synchronisation in between
-            med, lo, hi, (X, hist, k) = timeit(lambda: op.run(X0, max_iter=100, rtol=0.0, check_every=101),
-                                               args.repeat)
-            tag16 = "" if storage == "float32" else "_" + storage
+            for f in flags:
+                setattr(smacof_kernels, f, setting.get(f, defaults[f]))
+            try:
+                op = GuttmanOperator(D, device=dev, max_iter=100, storage=label.split("_")[0])
+                op.run(X0, max_iter=1, rtol=0.0)
+                # check_every = 101: the 101 passes are queued without a host synchronisation in between
+                med, lo, hi, (X, hist, k) = timeit(
+                    lambda: op.run(X0, max_iter=100, rtol=0.0, check_every=101), args.repeat)
+            except Exception as exc:  # one failing variant must not cost the rest of the run
+                notes.append(f"{label}: FAILED {exc!r}"[:300])
+                print(notes[-1], flush=True)
+                continue
+            finally:
+                for f in flags:
+                    setattr(smacof_kernels, f, defaults[f])
+            tag16 = "" if label == "float32" else "_" + label
             large[f"ls_mds_100_iter_n15000{tag16}_s"] = [med, lo, hi]
             large[f"ls_mds_100_iter_n15000{tag16}_stress1"] = [float(np.sqrt(hist[-1, 0] / hist[-1, 1]))] * 3
+            print(f"  LS-MDS 100 it n=15000 {label}: {med:.4f} s", flush=True)
             del op
-        smacof_kernels.FAST_MATH_ON_CUDA = fast_default
-        smacof_kernels.GUTTMAN_MAX_REGISTERS = regs_default
         if dev.is_warp:
             # classical scaling alone with D already on the device (the classic_mds GPU path), vs host eigsh
             from canonforms.canon.mds import classical_scaling
@@ -291,11 +325,39 @@ def main():
     if args.large or args.accelerated:
         from canonforms.canon import canonical_form
 
+        from canonforms.kernels import geodesic as geo
+
         m10 = tube_mesh(250, 40)  # 10,002 vertices
-        for meth in ("accelerated_mds_10", "accelerated_mds_20"):
-            canonical_form(tube_mesh(30, 10), meth, device=args.device)  # compile outside the timing
-            med, lo, hi, _ = timeit(lambda: canonical_form(m10, meth, device=args.device), max(args.repeat, 3))
-            large[f"{meth}_n{m10.n_vertices}_s"] = [med, lo, hi]
+        saved = (geo.BLOCK_SCHEDULE_MAX_ROWS, dict(geo._SCHEDULE_DEFAULTS), geo.BLOCK_THREADS, geo._FEW_ROWS_SWEEP)
+        fps_variants = args.fps_variants if dev.name.startswith("cuda") else ["auto"]
+        for fv in fps_variants:
+            # the farthest-point sampling rows: "auto" (the module defaults), "sweep:I:D" (the few-rows
+            # sweep settings) or "block:I:D[:T]" (the block schedule for batches of <= 32 rows)
+            sched, *rest = fv.split(":")
+            if sched == "block":
+                geo.BLOCK_SCHEDULE_MAX_ROWS = 32
+                geo._SCHEDULE_DEFAULTS["block"] = (int(rest[0]), float(rest[1]))
+                if len(rest) > 2:
+                    geo.BLOCK_THREADS = int(rest[2])
+            elif sched == "sweep":
+                geo._FEW_ROWS_SWEEP = (int(rest[0]), float(rest[1]))
+            elif sched != "auto":
+                raise ValueError(f"fps variant {fv!r}: auto, sweep:I:D or block:I:D[:T]")
+            suffix = "" if fv == "auto" else "_" + fv.replace(":", "_").replace(".", "p")
+            try:
+                for meth in ("accelerated_mds_10", "accelerated_mds_20"):
+                    canonical_form(tube_mesh(30, 10), meth, device=args.device)  # compile outside the timing
+                    med, lo, hi, _ = timeit(lambda: canonical_form(m10, meth, device=args.device),
+                                            max(args.repeat, 3))
+                    large[f"{meth}_n{m10.n_vertices}{suffix}_s"] = [med, lo, hi]
+                    print(f"  {meth} n={m10.n_vertices} fps {fv}: {med * 1e3:.1f} ms", flush=True)
+            except Exception as exc:  # one failing variant must not cost the rest of the run
+                notes.append(f"accelerated fps {fv}: FAILED {exc!r}"[:300])
+                print(notes[-1], flush=True)
+            finally:
+                geo.BLOCK_SCHEDULE_MAX_ROWS, geo.BLOCK_THREADS, geo._FEW_ROWS_SWEEP = saved[0], saved[2], saved[3]
+                geo._SCHEDULE_DEFAULTS.clear()
+                geo._SCHEDULE_DEFAULTS.update(saved[1])
     if args.large:
         from canonforms.canon import canonical_form
 

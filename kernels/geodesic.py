@@ -701,6 +701,50 @@ def sweep_update_kernel(
         j += nthreads
 
 
+@wp.func
+def relax_cell(D: wp.array2d(dtype=float), dirty: wp.array2d(dtype=wp.int32), r: int, v: int, need: int,
+               tick0: int, tick: int, thresh: float, rtol: float, tri: int,
+               ptr: wp.array(dtype=wp.int32), cab: wp.array(dtype=wp.vec2i), geo: wp.array(dtype=wp.vec4),
+               lbh: wp.array(dtype=wp.vec2), relv_ptr: wp.array(dtype=wp.int32), relv: wp.array(dtype=wp.int32)):
+    """One Gauss-Seidel visit of cell ``(r, v)`` in the ``lanes`` and ``block`` schedules:
+    ``(moved, waiting, corner evaluations)``.
+
+    ``D`` and ``dirty`` are indexed ``[row, vertex]``; ``lanes`` passes transposed views of its
+    ``(vertex, row)`` arrays (same strides, so the same addresses as indexing them directly).
+    The cell is looked at only if an input changed at tick ``need`` or later; a value that drops
+    by more than ``rtol`` is committed below ``thresh`` (its distinct neighbours marked with
+    ``tick``), else it waits for a later threshold (marked ``tick0``, the start of this pass).
+    Corners packed: ``cab = (a, b)``, ``geo = (c, x, y, |va|)``, ``lbh = (|vb|, 0.5 / c)``: three
+    loads a corner, not seven, and no division.
+    """
+    res = wp.vec3i(0, 0, 0)
+    if dirty[r, v] >= need:
+        old = D[r, v]
+        best = old
+        q0 = ptr[v]
+        q1 = ptr[v + 1]
+        res[2] = q1 - q0
+        for q in range(q0, q1):
+            ab = cab[q]
+            gq = geo[q]
+            bh = lbh[q]
+            best = wp.min(best, corner_value_h(D[r, ab[0]], D[r, ab[1]], gq[0], gq[1], gq[2], gq[3], bh[0], bh[1],
+                                               tri))
+        if best < old - rtol * old:
+            if best < thresh:
+                D[r, v] = best
+                res[0] = 1
+                # one write per distinct neighbour (a corner list holds each twice)
+                for e in range(relv_ptr[v], relv_ptr[v + 1]):
+                    dirty[r, relv[e]] = tick
+            else:
+                # Delta-stepping: beyond this pass's threshold, wait for the next
+                res[1] = 1
+                if dirty[r, v] < tick0:
+                    dirty[r, v] = tick0
+    return res
+
+
 # ---------------------------------------------------------------------------- lanes schedule
 # Transposed layout D[v, r] (vertex, source row): a CUDA warp's 32 lanes are 32 source rows of
 # one group and walk the same vertex of the same block together, so every topology read is one
@@ -730,15 +774,15 @@ def lanes_update_kernel(
     D: wp.array2d(dtype=float), stamp: wp.array2d(dtype=wp.int32), pend: wp.array2d(dtype=wp.int32),
     dirty: wp.array2d(dtype=wp.int32), evals: wp.array(dtype=wp.int32),
 ):
-    # corners packed: cab = (a, b), geo = (c, x, y, |va|), lbh = (|vb|, 0.5 / c): three
-    # broadcast loads a corner, not seven, and no division
+    # D and dirty: transposed views [row, vertex] of the (vertex, row) arrays (see relax_cell);
+    # every topology read in relax_cell is a broadcast (all lanes at the same vertex)
     # one warp (``lanes`` consecutive threads) per work item (group g, block b); lane = row
     t = wp.tid()
     k = kbuf[0]
     thresh = sweep_threshold(delta, k)
     lane = t % lanes
     w = t / lanes
-    n = D.shape[0]
+    n = D.shape[1]
     nblk = stamp.shape[1]
     total = count[k]
     # dirty ticks: sweep * ITER + pass.  Pass 0 looks at every cell an input of which changed
@@ -770,31 +814,11 @@ def lanes_update_kernel(
                     v = v0 + s
                     if it % 2 == 1:
                         v = v1 - 1 - s
-                    if dirty[v, r] >= need:
-                        old = D[v, r]
-                        best = old
-                        q0 = ptr[v]
-                        q1 = ptr[v + 1]
-                        ev += q1 - q0
-                        for q in range(q0, q1):
-                            ab = cab[q]
-                            gq = geo[q]
-                            bh = lbh[q]
-                            best = wp.min(best, corner_value_h(D[ab[0], r], D[ab[1], r], gq[0], gq[1],
-                                                               gq[2], gq[3], bh[0], bh[1], tri))
-                        if best < old - rtol * old:
-                            if best < thresh:
-                                D[v, r] = best
-                                moved = 1
-                                tick = tick0 + it
-                                # one write per distinct neighbour (a corner list holds each twice)
-                                for e in range(relv_ptr[v], relv_ptr[v + 1]):
-                                    dirty[relv[e], r] = tick
-                            else:
-                                # Delta-stepping: beyond this sweep's threshold, wait for the next
-                                waiting = 1
-                                if dirty[v, r] < tick0:
-                                    dirty[v, r] = tick0
+                    c = relax_cell(D, dirty, r, v, need, tick0, tick0 + it, thresh, rtol, tri, ptr, cab, geo, lbh,
+                                   relv_ptr, relv)
+                    moved = wp.max(moved, c[0])
+                    waiting = wp.max(waiting, c[1])
+                    ev += c[2]
                 if moved == 0:
                     break
                 changed = 1
@@ -898,30 +922,11 @@ def block_kernel(
                 if contiguous != 0:
                     v = lane * m + ss
                 if v < n:
-                    if dirty[r, v] >= need:
-                        old = D[r, v]
-                        best = old
-                        q0 = ptr[v]
-                        q1 = ptr[v + 1]
-                        ev += q1 - q0
-                        for q in range(q0, q1):
-                            ab = cab[q]
-                            gq = geo[q]
-                            bh = lbh[q]
-                            best = wp.min(best, corner_value_h(D[r, ab[0]], D[r, ab[1]], gq[0], gq[1], gq[2],
-                                                               gq[3], bh[0], bh[1], tri))
-                        if best < old - rtol * old:
-                            if best < thresh:
-                                D[r, v] = best
-                                moved = 1
-                                tick = tick0 + it
-                                for e in range(relv_ptr[v], relv_ptr[v + 1]):
-                                    dirty[r, relv[e]] = tick
-                            else:
-                                # Delta-stepping: beyond this pass's threshold, wait for the next
-                                active = 1
-                                if dirty[r, v] < tick0:
-                                    dirty[r, v] = tick0
+                    c = relax_cell(D, dirty, r, v, need, tick0, tick0 + it, thresh, rtol, tri, ptr, cab, geo, lbh,
+                                   relv_ptr, relv)
+                    moved = wp.max(moved, c[0])
+                    active = wp.max(active, c[1])
+                    ev += c[2]
             if moved == 0:
                 break
             active = 1
@@ -1419,8 +1424,8 @@ class Propagator:
             ws.launches = self._sweep_launches(
                 ws, (groups, nchunk), chunk, update, nthreads, [
                     ws.kbuf, inner, BLOCK, LANES, nwarps, batch, float(delta), ws.count, ws.items, t.ptr, cab, geo,
-                    lbh, t.relv_ptr, t.relv, int(tri), self.rtol, ws.D, ws.stamp, ws.pend, ws.dirty,
-                    ws.evals])
+                    lbh, t.relv_ptr, t.relv, int(tri), self.rtol, ws.D.transpose(), ws.stamp, ws.pend,
+                    ws.dirty.transpose(), ws.evals])
             return ws
 
         update = self._fast(lanes_update_kernel, _LANES_CAPPED.get(LANES_MAX_REGISTERS, lanes_update_kernel_fast))

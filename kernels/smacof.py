@@ -5,8 +5,8 @@ device, a configuration ``X (n, 3) float32``, optional dense weights
 ``W (n, n) float32`` and, for weighted problems, the Moore-Penrose inverse
 ``V+ (n, n) float32`` of the weight Laplacian (computed once on the host).
 
-One pass of :func:`_guttman_rows` streams ``D`` (and ``W``) once and, for a
-block of ``ROWS`` rows, computes for every row ``i``
+One pass of the Guttman kernel (:func:`guttman_pass_kernel`) streams ``D`` (and ``W``) once and, for a
+block of rows, computes for every row ``i``
 
 * ``(B(X) X)_i = sum_j w_ij delta_ij / d_ij(X) * (x_i - x_j)`` (terms with
   ``d_ij = 0`` dropped, the convention of de Leeuw; scikit-learn replaces a
@@ -24,10 +24,11 @@ a sequence of launches with a host synchronisation only every
 
 Memory layout and accuracy
 --------------------------
-A thread block of ``BLOCK`` threads owns ``ROWS`` consecutive rows; thread
+A thread block of ``BLOCK`` threads owns ``ROWS`` consecutive rows (on CUDA
+``GUTTMAN_CUDA_ROWS`` rows of ``GUTTMAN_CUDA_BLOCK`` threads); thread
 ``t`` visits columns ``t, t + BLOCK, ...``: the threads of a block read
 consecutive columns of each row (coalesced), and each ``x_j`` loaded into
-registers serves ``ROWS`` rows.  Every thread keeps float32 partial sums, the
+registers serves every row of the block.  Every thread keeps float32 partial sums, the
 block combines them by a tree reduction (``wp.tile_sum``), and the per-row
 results are summed over rows in float64.  Measured against float64 numpy
 (tests/test_smacof.py): relative error of ``B X`` and of the stress below
@@ -37,7 +38,7 @@ On the CPU Warp resolves the block to one thread, which then walks the whole
 row (same code, ``wp.block_dim() == 1``); Kahan compensation keeps that
 single long sum accurate.  On CUDA a thread adds only ``n / BLOCK`` terms
 (59 at n = 15,000) before the tree reduction, so the sums are plain float32
-there, and the pass is compiled with fast math (``_guttman_rows_fast``:
+there, and the pass is compiled with fast math (``FAST_MATH_ON_CUDA``:
 approximate sqrt and division): with one division and one square root a
 pair, the precise forms' instruction count, not memory, bounded the pass.  ``D`` may be stored as float16 (scaled by its
 maximum) on Warp devices: half the bytes a pass (on an NVIDIA H200 it made
@@ -54,7 +55,7 @@ Stress-1 normalisation (``_pava``; on host devices, in the pairs form, it also
 runs the Guttman pass block by block, so an update is two sweeps over the
 pairs), then either the Guttman
 transform in pair order with float64 accumulators (``_guttman_groups``,
-Warp) or a scatter into an ``n x n`` matrix for ``_guttman_rows`` (OpenCL,
+Warp) or a scatter into an ``n x n`` matrix for the Guttman pass (OpenCL,
 which has no float atomics).  The PAVA pass is written branch-light: the
 block being built is always stored above the stack and kept by a select,
 so the only data-dependent branch left is a genuine pool-back.
@@ -97,60 +98,59 @@ ROWS = wp.constant(4)
 _vec20 = wp.types.vector(length=20, dtype=wp.float32)
 
 
-@wp.kernel
-def _guttman_rows(
-    D: wp.array2d(dtype=Any),
-    dscale: float,
-    W: wp.array2d(dtype=wp.float32),
-    weighted: int,
-    X_in: wp.array(dtype=wp.vec3),
-    scale: float,
-    state: wp.array(dtype=wp.int32),
-    X_out: wp.array(dtype=wp.vec3),
-    rowstat: wp.array2d(dtype=wp.float32),
-    compensated: int,
-):
-    blk, lane = wp.tid()
-    if state[0] >= 0:
-        # the run has converged: leave both buffers as they are
-        return
-    n = D.shape[1]
-    stride = wp.block_dim()
-    i0 = blk * ROWS
-    # the rows of this block (clamped; rows past n are computed and discarded)
-    r0 = wp.min(i0 + 0, n - 1)
-    r1 = wp.min(i0 + 1, n - 1)
-    r2 = wp.min(i0 + 2, n - 1)
-    r3 = wp.min(i0 + 3, n - 1)
-    x0 = X_in[r0]
-    x1 = X_in[r1]
-    x2 = X_in[r2]
-    x3 = X_in[r3]
-    # layout of the 20 accumulators: row r at [5r, 5r+5): (BX)_x, (BX)_y, (BX)_z, stress, sum d^2
-    s = _vec20()
-    c = _vec20()
-    j = lane
-    while j < n:
-        xj = X_in[j]
-        v = _vec20()
-        for r in range(ROWS):
-            ir = r0
-            xi = x0
-            if r == 1:
-                ir = r1
-                xi = x1
-            elif r == 2:
-                ir = r2
-                xi = x2
-            elif r == 3:
-                ir = r3
-                xi = x3
+@functools.lru_cache(maxsize=None)
+def guttman_pass_kernel(rows: int = 4, unroll: int = 1, compensated: bool = True, fast_math: bool = False,
+                        half: bool = False, max_registers: int | None = None):
+    """The Guttman pass for one set of compile-time choices (built on first use, then cached).
+
+    Parameters
+    ----------
+    rows : int
+        Rows of the matrix a thread block owns: each ``x_j`` loaded serves
+        ``rows`` rows, at ``5 rows`` float32 accumulators a thread.
+    unroll : int
+        Columns a thread visits per loop trip (their loads are issued
+        together: more memory requests in flight per thread).
+    compensated : bool
+        Kahan-compensated thread sums (the CPU, where one thread walks a
+        whole row) or plain float32 (a GPU thread adds only ``n / BLOCK``
+        terms before the tree reduction).
+    fast_math : bool
+        Approximate sqrt and division (CUDA only: on the CPU fast math
+        would let the compiler reassociate away the compensation).
+    half : bool
+        ``D`` stored as float16 (holding ``D / dscale``) instead of float32.
+    max_registers : int, optional
+        A register cap (``__maxnreg__``) for the CUDA build.
+
+    Every choice is a compile-time constant (``wp.static``), so a build
+    carries only the code and the accumulators it uses: the earlier single
+    kernel decided compensation at run time and kept both sets of
+    accumulators live (204 registers a thread on an NVIDIA H100, one
+    256-thread block an SM, a latency-bound pass).
+    """
+    R, U = int(rows), int(unroll)
+    if R < 1 or U < 1:
+        raise ValueError(f"rows and unroll must be >= 1, got {rows}, {unroll}")
+    acc_t = wp.types.vector(length=5 * R, dtype=wp.float32)
+    pos_t = wp.types.vector(length=3 * R, dtype=wp.float32)
+    idx_t = wp.types.vector(length=R, dtype=wp.int32)
+    d_t = wp.float16 if half else wp.float32
+
+    # this module's annotations are strings (``from __future__ import annotations``), which Warp
+    # evaluates in the module's globals: the closure's types are set as real annotations below
+    def terms(D, dscale, W, weighted, rid, xs, xj, j):
+        # the pair terms of column j for the block's rows; row r at [5r, 5r+5):
+        # (BX)_x, (BX)_y, (BX)_z, stress, sum d^2
+        v = acc_t()
+        for r in range(wp.static(R)):
+            ir = rid[r]
             # D is float32, or float16 holding D / dscale (half the bytes streamed)
             delta = dscale * float(D[ir, j])
             w = float(1.0)
             if weighted != 0:
                 w = W[ir, j]
-            dv = xi - xj
+            dv = wp.vec3(xs[3 * r + 0], xs[3 * r + 1], xs[3 * r + 2]) - xj
             d = wp.length(dv)
             ratio = float(0.0)
             if d > 0.0:
@@ -161,48 +161,89 @@ def _guttman_rows(
             v[5 * r + 2] = ratio * dv[2]
             v[5 * r + 3] = w * e * e
             v[5 * r + 4] = w * d * d
-        if compensated != 0:
-            s, c = _kahan_add(s, c, v)
-        else:
-            # a GPU thread adds only n / BLOCK terms before the tree reduction: plain float32
-            s = s + v
-        j += stride
-    total = wp.tile_sum(wp.tile(s - c, preserve_type=True))
-    if lane == 0:
-        tv = wp.tile_extract(total, 0)
-        for r in range(ROWS):
-            i = i0 + r
-            if i < n:
-                X_out[i] = scale * wp.vec3(tv[5 * r + 0], tv[5 * r + 1], tv[5 * r + 2])
-                rowstat[i, 0] = tv[5 * r + 3]
-                rowstat[i, 1] = tv[5 * r + 4]
+        return v
+
+    terms.__annotations__ = {"D": wp.array2d(dtype=d_t), "dscale": float, "W": wp.array2d(dtype=wp.float32),
+                             "weighted": int, "rid": idx_t, "xs": pos_t, "xj": wp.vec3, "j": int}
+    terms = wp.func(terms)
+
+    def guttman_pass(D, dscale, W, weighted, X_in, scale, state, X_out, rowstat):
+        blk, lane = wp.tid()
+        if state[0] >= 0:
+            # the run has converged: leave both buffers as they are
+            return
+        n = D.shape[1]
+        stride = wp.block_dim()
+        i0 = blk * wp.static(R)
+        # the rows of this block (clamped; rows past n are computed and discarded)
+        rid = idx_t()
+        xs = pos_t()
+        for r in range(wp.static(R)):
+            ir = wp.min(i0 + r, n - 1)
+            rid[r] = ir
+            xr = X_in[ir]
+            xs[3 * r + 0] = xr[0]
+            xs[3 * r + 1] = xr[1]
+            xs[3 * r + 2] = xr[2]
+        s = acc_t()
+        c = acc_t()
+        j = lane
+        # full trips of U columns (straight-line code: their loads go out together), then the rest
+        while j + wp.static(U - 1) * stride < n:
+            for u in range(wp.static(U)):
+                ju = j + u * stride
+                v = terms(D, dscale, W, weighted, rid, xs, X_in[ju], ju)
+                if wp.static(compensated):
+                    s, c = _kahan_add(s, c, v)
+                else:
+                    s = s + v
+            j += wp.static(U) * stride
+        while j < n:
+            v = terms(D, dscale, W, weighted, rid, xs, X_in[j], j)
+            if wp.static(compensated):
+                s, c = _kahan_add(s, c, v)
+            else:
+                s = s + v
+            j += stride
+        if wp.static(compensated):
+            s = s - c
+        total = wp.tile_sum(wp.tile(s, preserve_type=True))
+        if lane == 0:
+            tv = wp.tile_extract(total, 0)
+            for r in range(wp.static(R)):
+                i = i0 + r
+                if i < n:
+                    X_out[i] = scale * wp.vec3(tv[5 * r + 0], tv[5 * r + 1], tv[5 * r + 2])
+                    rowstat[i, 0] = tv[5 * r + 3]
+                    rowstat[i, 1] = tv[5 * r + 4]
+
+    guttman_pass.__annotations__ = {
+        "D": wp.array2d(dtype=d_t), "dscale": float, "W": wp.array2d(dtype=wp.float32), "weighted": int,
+        "X_in": wp.array(dtype=wp.vec3), "scale": float, "state": wp.array(dtype=wp.int32),
+        "X_out": wp.array(dtype=wp.vec3), "rowstat": wp.array2d(dtype=wp.float32)}
+    opts = {"module": "unique", "module_options": {"fast_math": bool(fast_math)}}
+    if max_registers is not None:
+        opts["cuda_max_registers"] = int(max_registers)
+    return wp.kernel(guttman_pass, **opts)
 
 
-# D in float32 (default) or float16 (GuttmanOperator(storage="float16"))
-wp.overload(_guttman_rows, {"D": wp.array2d(dtype=wp.float32)})
-wp.overload(_guttman_rows, {"D": wp.array2d(dtype=wp.float16)})
-
-#: the same pass compiled with fast math (approximate sqrt and division, flush to zero), for CUDA
-#: only: there the pass is bound by the instruction count of the precise sqrt and division, not
-#: by memory.  Never on the CPU, where fast math would let the compiler reassociate away the Kahan
-#: compensation.  The approximate operations are within 2 ulp (CUDA's sqrt.approx / div.approx);
-#: tests/test_smacof.py holds the CUDA pass to the same 1e-5 relative tolerance as the others.
-_guttman_rows_fast = wp.kernel(_guttman_rows.func, module="unique", module_options={"fast_math": True})
-wp.overload(_guttman_rows_fast, {"D": wp.array2d(dtype=wp.float32)})
-wp.overload(_guttman_rows_fast, {"D": wp.array2d(dtype=wp.float16)})
-#: register-capped fast-math passes (``__maxnreg__``): the pass uses 204 registers a thread on an
-#: NVIDIA H100, so one 256-thread block runs an SM; a cap of 128 fits two (at the price of spills)
-_GUTTMAN_CAPPED = {}
-for _regs in (128, 96):
-    _GUTTMAN_CAPPED[_regs] = wp.kernel(_guttman_rows.func, module="unique", module_options={"fast_math": True},
-                                       cuda_max_registers=_regs)
-    wp.overload(_GUTTMAN_CAPPED[_regs], {"D": wp.array2d(dtype=wp.float32)})
-    wp.overload(_GUTTMAN_CAPPED[_regs], {"D": wp.array2d(dtype=wp.float16)})
 #: use the fast-math pass on CUDA (set False to run the precise one there)
 FAST_MATH_ON_CUDA = True
-#: register cap of the CUDA pass: None (the compiler's choice, measured), 128 or 96 (not yet
-#: timed: bench_smacof.py --large times both as the ``float32_regs*`` rows)
+#: register cap of the CUDA pass: None (the compiler's choice)
 GUTTMAN_MAX_REGISTERS = None
+#: rows a block owns, columns a thread visits per trip and threads a block, for the CUDA pass
+GUTTMAN_CUDA_ROWS = 4
+GUTTMAN_CUDA_UNROLL = 1
+GUTTMAN_CUDA_BLOCK = BLOCK
+
+
+def _guttman_launch_config(gpu: bool, half: bool):
+    """(kernel, rows, threads a block) of the Guttman pass on this device kind (the module flags)."""
+    if not gpu:
+        return guttman_pass_kernel(int(ROWS), 1, True, False, half), int(ROWS), BLOCK
+    k = guttman_pass_kernel(GUTTMAN_CUDA_ROWS, GUTTMAN_CUDA_UNROLL, False, FAST_MATH_ON_CUDA, half,
+                            GUTTMAN_MAX_REGISTERS)
+    return k, GUTTMAN_CUDA_ROWS, GUTTMAN_CUDA_BLOCK
 
 
 @wp.kernel
@@ -730,14 +771,13 @@ class _WarpImpl:
         self.state.fill_(-1)
 
     def step(self, D, W, X_in, scale, X_out, dscale=1.0):
-        gpu = self.d.startswith("cuda")
+        kern, rows, threads = _guttman_launch_config(self.d.startswith("cuda"), D.dtype == wp.float16)
         wp.launch_tiled(
-            (_GUTTMAN_CAPPED.get(GUTTMAN_MAX_REGISTERS, _guttman_rows_fast) if gpu and FAST_MATH_ON_CUDA
-             else _guttman_rows),
-            dim=[self.nblk],
+            kern,
+            dim=[(self.n + rows - 1) // rows],
             inputs=[D, float(dscale), W if W is not None else self.dummy_w, int(W is not None), X_in, float(scale),
-                    self.state, X_out, self.rowstat, int(not gpu)],
-            block_dim=BLOCK,
+                    self.state, X_out, self.rowstat],
+            block_dim=threads,
             device=self.d,
         )
 

@@ -364,12 +364,22 @@ def test_nonmetric_bad_input(rng):
         op.run(np.zeros((6, 3)), max_iter=4)
 
 
+#: (rows, unroll, compensated, fast_math, max_registers): the CPU build, the CUDA default and the
+#: CUDA variants bench_smacof.py --large times
+PASS_VARIANTS = [(4, 1, True, False, None), (4, 1, False, False, None), (4, 1, False, True, None),
+                 (4, 1, True, True, None), (2, 2, False, True, None), (4, 4, False, True, None),
+                 (8, 2, False, True, None),
+                 (4, 2, False, True, 128)]
+
+
 @pytest.mark.parametrize("n", [2 * BLOCK + ROWS + 1, 2000])
 def test_guttman_pass_variants(device, rng, n):
-    """The uncompensated float32 sums and the fast-math twin (the CUDA forms) against numpy.
+    """Every compile-time form of the pass (rows a block, unrolled columns, plain or compensated
+    sums, fast math, a register cap) against numpy.
 
-    On the Warp CPU a thread walks the whole row, the hardest case for the plain sum; the
-    fast-math twin compiles with -ffast-math there, with approximate sqrt and division on CUDA.
+    On the Warp CPU a thread walks the whole row, the hardest case for the plain sum; fast math
+    compiles with -ffast-math there, with approximate sqrt and division on CUDA.  n = 517 leaves
+    a remainder after the unrolled trips and a partial last block of rows.
     """
     if not device.startswith(("cpu", "cuda")):
         pytest.skip("Warp kernels")
@@ -382,17 +392,17 @@ def test_guttman_pass_variants(device, rng, n):
     Xr, sr, qr = _reference_step(D, X)
     Dw = wp.array(D.astype(np.float32), dtype=wp.float32, device=device)
     Xw = wp.array(X.astype(np.float32), dtype=wp.vec3, device=device)
-    for kern, compensated in ((sm._guttman_rows, 0), (sm._guttman_rows_fast, 0), (sm._guttman_rows_fast, 1),
-                              (sm._GUTTMAN_CAPPED[128], 0)):
+    for rows, unroll, compensated, fast, regs in PASS_VARIANTS:
+        kern = sm.guttman_pass_kernel(rows, unroll, compensated, fast, False, regs)
         out = wp.zeros(n, dtype=wp.vec3, device=device)
         rowstat = wp.zeros((n, 2), dtype=wp.float32, device=device)
         state = wp.array(np.array([-1], np.int32), dtype=wp.int32, device=device)
-        wp.launch_tiled(kern, dim=[(n + ROWS - 1) // ROWS], block_dim=BLOCK, device=device, inputs=[
-            Dw, 1.0, wp.zeros((1, 1), dtype=wp.float32, device=device), 0, Xw, 1.0 / n, state, out, rowstat,
-            compensated])
+        wp.launch_tiled(kern, dim=[(n + rows - 1) // rows], block_dim=BLOCK, device=device, inputs=[
+            Dw, 1.0, wp.zeros((1, 1), dtype=wp.float32, device=device), 0, Xw, 1.0 / n, state, out, rowstat])
         Xn = out.numpy().astype(np.float64)
         st = rowstat.numpy().astype(np.float64).sum(axis=0)
         err = np.abs(Xn - Xr).max() / np.abs(Xr).max()
-        assert err < 1e-5, (kern.key, compensated, err)
-        assert 0.5 * st[0] == pytest.approx(sr, rel=1e-5)
-        assert 0.5 * st[1] == pytest.approx(qr, rel=1e-5)
+        key = (rows, unroll, compensated, fast, regs)
+        assert err < 1e-5, (key, err)
+        assert 0.5 * st[0] == pytest.approx(sr, rel=1e-5), key
+        assert 0.5 * st[1] == pytest.approx(qr, rel=1e-5), key
