@@ -9,6 +9,11 @@ for s in "$@"; do
     tests) CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 130 python3 -m pytest -q -p no:cacheprovider \
              tests/test_geodesics.py tests/test_raster.py tests/test_clockmatch.py tests/test_smacof.py \
              tests/test_mds.py tests/test_device.py tests/test_cmbof.py tests/test_heat.py tests/test_sampling.py tests/test_dense.py tests/test_pose_kernel.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
+    s4) timeout 240 python3 bench/bench_smacof.py --device cuda --sizes 400 --peer-max-n 0 --iters 5 --repeat 3 --large --nm-variants default --tag _large_s4 \
+             --pass-variants r4u1 r2u2 r4u2 r4u4 --fps-variants auto block:4:4 block:4:4:512 2>&1 | tee "$OUT/s4.log" | tail -40 ;;
+    s4tests) CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 100 python3 -m pytest -q -p no:cacheprovider \
+             tests/test_smacof.py tests/test_geodesics.py tests/test_sampling.py \
+             -k "not opencl and (variants or matches_numpy or run or schedules or lanes or block or sampling or fps)" 2>&1 | tee "$OUT/tests_s4_cuda.log" | tail -12 ;;
     newtests) CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 120 python3 -m pytest -q -p no:cacheprovider \
              tests/test_dense.py tests/test_pose_kernel.py tests/test_smacof.py tests/test_geodesics.py tests/test_sampling.py \
              -k "not opencl and (dense or pose or variants or matches_numpy or larger or run or fast_math or schedules or lanes or all_pairs or sampling or fps)" 2>&1 | tee "$OUT/tests_new_cuda.log" | tail -12 ;;
