@@ -139,6 +139,9 @@ def main():
                          "U columns a trip, T threads a block, register cap M")
     ap.add_argument("--accelerated", action="store_true",
                     help="time accelerated MDS (10 and 20 landmarks) on a 10k-vertex mesh (also part of --large)")
+    ap.add_argument("--large-parts", default="ls,classical,accelerated,classic",
+                    help="with --large: which of LS-MDS at 15k (ls), classical scaling at 15k, accelerated MDS "
+                         "at 10k and classic MDS end to end at 15k to run")
     ap.add_argument("--fps-variants", nargs="*", default=["auto"],
                     help="CUDA, with --accelerated/--large: farthest-point sampling settings timed end to end: "
                          "auto, sweep:INNER:DELTA, block:INNER:DELTA[:THREADS]")
@@ -266,7 +269,8 @@ def main():
         del op
 
     large = {}
-    if args.large:
+    parts = set(args.large_parts.split(","))
+    if args.large and parts & {"ls", "classical"}:
         D, X0 = _problem(15000)
         import canonforms.kernels.smacof as smacof_kernels
 
@@ -276,6 +280,8 @@ def main():
         cases = [("float32", {}), ("float16", {}), ("float32_precise", {"FAST_MATH_ON_CUDA": False})]
         if dev.name.startswith("cuda"):
             cases += [(f"float32_{v}", parse_pass_variant(v)) for v in args.pass_variants]
+        if "ls" not in parts:
+            cases = []
         for label, setting in cases:
             # float32_precise: the pass without fast math (what ran on CUDA before session 3);
             # float32_rRuUtTmM: the CUDA pass with R rows a block, U columns a trip, T threads a
@@ -302,7 +308,7 @@ def main():
             large[f"ls_mds_100_iter_n15000{tag16}_stress1"] = [float(np.sqrt(hist[-1, 0] / hist[-1, 1]))] * 3
             print(f"  LS-MDS 100 it n=15000 {label}: {med:.4f} s", flush=True)
             del op
-        if dev.is_warp:
+        if dev.is_warp and "classical" in parts:
             # classical scaling alone with D already on the device (the classic_mds GPU path), vs host eigsh
             from canonforms.canon.mds import classical_scaling
 
@@ -322,7 +328,7 @@ def main():
                 np.linalg.norm(Xd @ (U @ Vt) - Xh) / np.linalg.norm(Xh))] * 3
             del Dw
         del D
-    if args.large or args.accelerated:
+    if (args.large and "accelerated" in parts) or args.accelerated:
         from canonforms.canon import canonical_form
 
         from canonforms.kernels import geodesic as geo
@@ -358,7 +364,7 @@ def main():
                 geo.BLOCK_SCHEDULE_MAX_ROWS, geo.BLOCK_THREADS, geo._FEW_ROWS_SWEEP = saved[0], saved[2], saved[3]
                 geo._SCHEDULE_DEFAULTS.clear()
                 geo._SCHEDULE_DEFAULTS.update(saved[1])
-    if args.large:
+    if args.large and "classic" in parts:
         from canonforms.canon import canonical_form
 
         m15 = tube_mesh(375, 40)  # 15,002 vertices
