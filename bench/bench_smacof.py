@@ -377,6 +377,8 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
     stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     meta = {"date": stamp, "device": dev.name, "host": platform.processor() or platform.machine(),
+            # the card by name: H100 and H200 runs must not be compared as one
+            "card": warp.get_device(dev.name).name if dev.is_warp else dev.name,
             "warp": warp.__version__, "numpy": np.__version__, "sklearn": sk_version,
             "iters": it, "repeat": args.repeat, "notes": notes,
             # this project's CPU box is shared: the load says how far absolute times are inflated
@@ -390,7 +392,7 @@ def main():
             "ours_nonmetric_setup_s"]
     vcols = sorted({c for r in rows for c in r if c.startswith("ours_nonmetric[") and c.endswith("_ms")})
     cols += vcols
-    lines = [f"# SMACOF per-iteration timings ({dev.name}, {stamp})", "",
+    lines = [f"# SMACOF per-iteration timings ({dev.name}: {meta['card']}, {stamp})", "",
              f"warp {warp.__version__}, numpy {np.__version__}, scikit-learn {sk_version}; "
              f"{it} updates a run, median of {args.repeat}; ms per iteration; "
              f"load average at the end {meta['loadavg_1min_at_end']}.", "",

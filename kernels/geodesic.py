@@ -101,7 +101,8 @@ it drops by more than ``rtol`` relative, ``rtol`` = ``TOL.geodesic_rtol``):
     threads (one row, 10k-vertex sphere and tube, inner 4, delta 4): 21-38
     passes, 6-9 triangle evaluations per corner; strided vertices (``t``,
     ``t + 256``, ...) need 94-262 passes at inner 1.  ``auto`` does not pick it
-    unless ``BLOCK_SCHEDULE_MAX_ROWS`` > 0 (waiting for a GPU timing).
+    unless ``BLOCK_SCHEDULE_MAX_ROWS`` > 0: measured on an NVIDIA H200 it takes
+    about 15 ms a row of a 10k-vertex tube, ``sweep`` about 4 ms.
 
 All converge to the same fixed point up to ``rtol``-sized differences in the
 order of relaxation; ``march`` on Warp and on OpenCL run the same operations in
@@ -172,7 +173,10 @@ WORKSPACE_CELLS = 1 << 22
 #: for 256) and about even on 10k-vertex ones; lanes won at 2,048 rows on every mesh
 LANES_MIN_ROWS = 1024
 #: schedule="auto" on CUDA runs ``block`` for batches of at most this many rows; 0 = never (auto
-#: keeps ``sweep``/``lanes``).  Waits for a GPU timing: the Warp CPU only counts its passes
+#: keeps ``sweep``/``lanes``).  Measured off: farthest-point sampling with ``block`` 4/4 made
+#: accelerated MDS of a 10k-vertex tube 163 / 316 ms (10 / 20 landmarks) against 57 / 97 ms with
+#: ``sweep`` 4/4 (NVIDIA H200, session 4): about 15 ms a row against 4, one SM's warps cannot
+#: hide the latency of the dependent loads
 BLOCK_SCHEDULE_MAX_ROWS = 0
 #: threads of the one thread block a row gets in the ``block`` schedule (CUDA; the Warp CPU runs
 #: one unless ``warp.config.enable_cpu_blocks``, which emulates them as cooperative fibers)
@@ -1062,7 +1066,8 @@ def _source_csr(groups) -> tuple[np.ndarray, np.ndarray]:
 _SCHEDULE_DEFAULTS = {"march": (1, 1.0), "sweep": (2, 2.0), "lanes": (2, 2.0), "block": (4, 4.0)}
 #: ``block`` 4/4: the fewest triangle evaluations at 21-38 passes in a lock-step emulation of
 #: 256 threads (one row, 10k-vertex sphere and tube; inner 8 without a threshold: 13-20 passes
-#: but 12-16 evaluations per corner instead of 6-9); to be timed on a GPU
+#: but 12-16 evaluations per corner instead of 6-9); on an NVIDIA H200 about 15 ms a row of a
+#: 10k-vertex tube, 3-4x `sweep` (see BLOCK_SCHEDULE_MAX_ROWS)
 #: ``sweep`` defaults for batches of at most FEW_ROWS rows on CUDA (farthest-point sampling and
 #: other single-row queries): a GPU that is mostly idle gains from fewer, longer sweeps.  One row
 #: on an NVIDIA H100 (2026-12-13): 10k-vertex tube 3.62 ms at 4/4 vs 4.01 ms at 2/2, 10k sphere

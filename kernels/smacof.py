@@ -39,11 +39,18 @@ row (same code, ``wp.block_dim() == 1``); Kahan compensation keeps that
 single long sum accurate.  On CUDA a thread adds only ``n / BLOCK`` terms
 (59 at n = 15,000) before the tree reduction, so the sums are plain float32
 there, and the pass is compiled with fast math (``FAST_MATH_ON_CUDA``:
-approximate sqrt and division): with one division and one square root a
-pair, the precise forms' instruction count, not memory, bounded the pass.  ``D`` may be stored as float16 (scaled by its
-maximum) on Warp devices: half the bytes a pass (on an NVIDIA H200 it made
-no difference at n = 15,000, 1.73 vs 1.77 ms a pass: the pass is not
-bandwidth-bound there, it reaches about 0.5 TB/s of the card's 4.8).
+approximate sqrt and division).  Each form of the pass is its own build
+(:func:`guttman_pass_kernel`: compensation, fast math, rows a block, columns
+a trip and the storage of ``D`` are compile-time constants), so a CUDA build
+holds only the accumulators it uses.  The earlier single kernel chose the
+compensation at run time and kept both sets live: 204 registers a thread, one
+256-thread block an SM, a pass bound by memory latency.  Measured, 100
+iterations at n = 15,000 (bench/results/, session 4, NVIDIA H200): 0.066 s
+for the default form (4 rows a block, one column a trip), 0.166 s with
+precise sqrt and division, 0.076 s for 2 rows x 2 columns, 0.127 s for
+4 rows x 2 columns; the earlier kernel took 0.127 s on an NVIDIA H100
+(session 3).  ``D`` may be stored as float16 (scaled by its maximum) on Warp
+devices: half the bytes a pass, 0.064 s against 0.066 s there.
 
 Non-metric SMACOF
 -----------------
@@ -227,11 +234,13 @@ def guttman_pass_kernel(rows: int = 4, unroll: int = 1, compensated: bool = True
     return wp.kernel(guttman_pass, **opts)
 
 
-#: use the fast-math pass on CUDA (set False to run the precise one there)
+#: use the fast-math pass on CUDA (set False to run the precise one there; 2.5x slower, H200)
 FAST_MATH_ON_CUDA = True
 #: register cap of the CUDA pass: None (the compiler's choice)
 GUTTMAN_MAX_REGISTERS = None
-#: rows a block owns, columns a thread visits per trip and threads a block, for the CUDA pass
+#: rows a block owns, columns a thread visits per trip and threads a block, for the CUDA pass:
+#: 4 / 1 / 256 was the fastest measured (NVIDIA H200, 100 iterations at n = 15k: 0.066 s; 2 rows
+#: x 2 columns 0.076 s, 4 x 2 0.127 s); bench_smacof.py --large --pass-variants times others
 GUTTMAN_CUDA_ROWS = 4
 GUTTMAN_CUDA_UNROLL = 1
 GUTTMAN_CUDA_BLOCK = BLOCK
