@@ -277,11 +277,11 @@ def main():
         flags = ("FAST_MATH_ON_CUDA", "GUTTMAN_MAX_REGISTERS", "GUTTMAN_CUDA_ROWS", "GUTTMAN_CUDA_UNROLL",
                  "GUTTMAN_CUDA_BLOCK")
         defaults = {f: getattr(smacof_kernels, f) for f in flags}
-        cases = [("float32", {}), ("float16", {}), ("float32_precise", {"FAST_MATH_ON_CUDA": False})]
-        if dev.name.startswith("cuda"):
-            cases += [(f"float32_{v}", parse_pass_variant(v)) for v in args.pass_variants]
-        if "ls" not in parts:
-            cases = []
+        cases = []
+        if "ls" in parts:
+            cases = [("float32", {}), ("float16", {}), ("float32_precise", {"FAST_MATH_ON_CUDA": False})]
+            if dev.name.startswith("cuda"):
+                cases += [(f"float32_{v}", parse_pass_variant(v)) for v in args.pass_variants]
         for label, setting in cases:
             # float32_precise: the pass without fast math (what ran on CUDA before session 3);
             # float32_rRuUtTmM: the CUDA pass with R rows a block, U columns a trip, T threads a

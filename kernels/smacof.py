@@ -43,8 +43,10 @@ approximate sqrt and division).  Each form of the pass is its own build
 (:func:`guttman_pass_kernel`: compensation, fast math, rows a block, columns
 a trip and the storage of ``D`` are compile-time constants), so a CUDA build
 holds only the accumulators it uses.  The earlier single kernel chose the
-compensation at run time and kept both sets live: 204 registers a thread, one
-256-thread block an SM, a pass bound by memory latency.  Measured, 100
+compensation at run time, so both sets were compiled in: 204 registers a
+thread on an NVIDIA H100, one 256-thread block an SM, too few warps to hide
+the memory latency (the new builds' register counts are still to be read:
+bench/diag_gpu_profile.py lists them).  Measured, 100
 iterations at n = 15,000 (bench/results/, session 4, NVIDIA H200): 0.066 s
 for the default form (4 rows a block, one column a trip), 0.166 s with
 precise sqrt and division, 0.076 s for 2 rows x 2 columns, 0.127 s for
@@ -75,7 +77,6 @@ from __future__ import annotations
 
 import functools
 import types
-from typing import Any
 
 import numpy as np
 
@@ -132,9 +133,9 @@ def guttman_pass_kernel(rows: int = 4, unroll: int = 1, compensated: bool = True
 
     Every choice is a compile-time constant (``wp.static``), so a build
     carries only the code and the accumulators it uses: the earlier single
-    kernel decided compensation at run time and kept both sets of
-    accumulators live (204 registers a thread on an NVIDIA H100, one
-    256-thread block an SM, a latency-bound pass).
+    kernel decided compensation at run time with both sets of accumulators
+    compiled in (204 registers a thread on an NVIDIA H100, one 256-thread
+    block an SM).
     """
     R, U = int(rows), int(unroll)
     if R < 1 or U < 1:
