@@ -8,8 +8,6 @@ and Warp against OpenCL.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 import scipy.sparse.csgraph as csgraph
@@ -17,11 +15,8 @@ from scipy.spatial import Delaunay
 
 from canonforms.canon import GeodesicSolver, Mesh, TOL, finite_distances, geodesic_distances
 from canonforms.canon.operators import edge_adjacency
-from canonforms.kernels import available_backends
+from conftest import BACKENDS  # the run's backends (CANONFORMS_TEST_BACKENDS)
 
-# the conftest's selection (CANONFORMS_TEST_BACKENDS): the GPU box's Warp has no CPU compiler
-_ONLY = [b.strip() for b in os.environ.get("CANONFORMS_TEST_BACKENDS", "").split(",") if b.strip()]
-BACKENDS = [b for b in available_backends() if not _ONLY or b in _ONLY]
 
 
 def assert_same(a, b, deterministic, msg=""):

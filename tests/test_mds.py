@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 
-from canonforms.kernels import available_backends
 from canonforms.canon import Mesh, canonical_form
 from canonforms.canon.mds import classical_scaling, fastmap, landmark_mds, nystrom_mds, smacof
+from conftest import BACKENDS  # the run's backends (CANONFORMS_TEST_BACKENDS)
 
 # the first backend of the run ("cpu" here; "cuda:0" on the GPU box, whose Warp has no CPU compiler)
-_ONLY = [b.strip() for b in os.environ.get("CANONFORMS_TEST_BACKENDS", "").split(",") if b.strip()]
-BACKENDS = [b for b in available_backends() if not _ONLY or b in _ONLY]
 HOST = BACKENDS[0]
 HAS_OPENCL = any(b.startswith("opencl") for b in BACKENDS)
 

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 
-from canonforms.kernels import available_backends
 from canonforms.kernels.smacof import (
     BLOCK,
     ROWS,
@@ -17,10 +14,9 @@ from canonforms.kernels.smacof import (
     guttman_step,
     isotonic_regression,
 )
+from conftest import BACKENDS  # the run's backends (CANONFORMS_TEST_BACKENDS)
 
 # the first backend of the run ("cpu" here; "cuda:0" on the GPU box, whose Warp has no CPU compiler)
-_ONLY = [b.strip() for b in os.environ.get("CANONFORMS_TEST_BACKENDS", "").split(",") if b.strip()]
-BACKENDS = [b for b in available_backends() if not _ONLY or b in _ONLY]
 HOST = BACKENDS[0]
 HAS_OPENCL = any(b.startswith("opencl") for b in BACKENDS)
 

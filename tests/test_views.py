@@ -14,6 +14,7 @@ from canonforms.retrieval.views import (
     view_directions,
     view_frames,
 )
+from conftest import BACKENDS  # the run's backends; the first renders (the GPU box has no Warp CPU compiler)
 
 
 def test_direction_count_and_order():
@@ -136,10 +137,10 @@ def test_symmetric_frames_give_pixel_permuted_images():
     F = ico.faces
     dirs, up = view_directions(), view_frames()[:, 1]
     res = 48
-    A = raster.render_depth(V, F, dirs, resolution=res, device="cpu", up=up)
+    A = raster.render_depth(V, F, dirs, resolution=res, device=BACKENDS[0], up=up)
     for gi in (5, 17, 30, 47):  # two rotations, two reflections
         g, p = symmetry_matrices()[gi], symmetry_permutations()[gi]
-        B = raster.render_depth(V @ g.T, F, dirs, resolution=res, device="cpu", up=up)
+        B = raster.render_depth(V @ g.T, F, dirs, resolution=res, device=BACKENDS[0], up=up)
         for v in (0, 7, 20, 50):
             # float32 rasterisation of the moved vertices may flip a pixel on an edge
             assert _d4_equal(A[v], B[p[v]]) <= 3, (gi, v)
