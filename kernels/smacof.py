@@ -175,6 +175,15 @@ def guttman_pass_kernel(rows: int = 4, unroll: int = 1, compensated: bool = True
                              "weighted": int, "rid": idx_t, "xs": pos_t, "xj": wp.vec3, "j": int}
     terms = wp.func(terms)
 
+    def accumulate(s, c, v):
+        # a thread's running sums: Kahan-compensated (c carries the lost low-order bits) or plain
+        if wp.static(compensated):
+            return _kahan_add(s, c, v)
+        return s + v, c
+
+    accumulate.__annotations__ = {"s": acc_t, "c": acc_t, "v": acc_t}
+    accumulate = wp.func(accumulate)
+
     def guttman_pass(D, dscale, W, weighted, X_in, scale, state, X_out, rowstat):
         blk, lane = wp.tid()
         if state[0] >= 0:
@@ -200,18 +209,10 @@ def guttman_pass_kernel(rows: int = 4, unroll: int = 1, compensated: bool = True
         while j + wp.static(U - 1) * stride < n:
             for u in range(wp.static(U)):
                 ju = j + u * stride
-                v = terms(D, dscale, W, weighted, rid, xs, X_in[ju], ju)
-                if wp.static(compensated):
-                    s, c = _kahan_add(s, c, v)
-                else:
-                    s = s + v
+                s, c = accumulate(s, c, terms(D, dscale, W, weighted, rid, xs, X_in[ju], ju))
             j += wp.static(U) * stride
         while j < n:
-            v = terms(D, dscale, W, weighted, rid, xs, X_in[j], j)
-            if wp.static(compensated):
-                s, c = _kahan_add(s, c, v)
-            else:
-                s = s + v
+            s, c = accumulate(s, c, terms(D, dscale, W, weighted, rid, xs, X_in[j], j))
             j += stride
         if wp.static(compensated):
             s = s - c
