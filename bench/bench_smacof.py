@@ -144,7 +144,8 @@ def main():
                          "at 10k and classic MDS end to end at 15k to run")
     ap.add_argument("--fps-variants", nargs="*", default=["auto"],
                     help="CUDA, with --accelerated/--large: farthest-point sampling settings timed end to end: "
-                         "auto, sweep:INNER:DELTA, block:INNER:DELTA[:THREADS]")
+                         "auto, hostloop (one host round trip a row), nograph (device sampling uncaptured), "
+                         "sweep:INNER:DELTA, block:INNER:DELTA[:THREADS]")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     args = ap.parse_args()
 
@@ -334,7 +335,8 @@ def main():
         from canonforms.kernels import geodesic as geo
 
         m10 = tube_mesh(250, 40)  # 10,002 vertices
-        saved = (geo.BLOCK_SCHEDULE_MAX_ROWS, dict(geo._SCHEDULE_DEFAULTS), geo.BLOCK_THREADS, geo._FEW_ROWS_SWEEP)
+        saved = (geo.BLOCK_SCHEDULE_MAX_ROWS, dict(geo._SCHEDULE_DEFAULTS), geo.BLOCK_THREADS, geo._FEW_ROWS_SWEEP,
+                 geo.DEVICE_FPS, geo.DEVICE_FPS_GRAPH)
         fps_variants = args.fps_variants if dev.name.startswith("cuda") else ["auto"]
         for fv in fps_variants:
             # the farthest-point sampling rows: "auto" (the module defaults), "sweep:I:D" (the few-rows
@@ -347,8 +349,12 @@ def main():
                     geo.BLOCK_THREADS = int(rest[2])
             elif sched == "sweep":
                 geo._FEW_ROWS_SWEEP = (int(rest[0]), float(rest[1]))
+            elif sched == "hostloop":  # one host round trip a row (the path before the device FPS)
+                geo.DEVICE_FPS = False
+            elif sched == "nograph":  # device FPS, uncaptured (the loop condition read on the host)
+                geo.DEVICE_FPS_GRAPH = False
             elif sched != "auto":
-                raise ValueError(f"fps variant {fv!r}: auto, sweep:I:D or block:I:D[:T]")
+                raise ValueError(f"fps variant {fv!r}: auto, hostloop, nograph, sweep:I:D or block:I:D[:T]")
             suffix = "" if fv == "auto" else "_" + fv.replace(":", "_").replace(".", "p")
             try:
                 for meth in ("accelerated_mds_10", "accelerated_mds_20"):
@@ -362,13 +368,15 @@ def main():
                 print(notes[-1], flush=True)
             finally:
                 geo.BLOCK_SCHEDULE_MAX_ROWS, geo.BLOCK_THREADS, geo._FEW_ROWS_SWEEP = saved[0], saved[2], saved[3]
+                geo.DEVICE_FPS, geo.DEVICE_FPS_GRAPH = saved[4], saved[5]
                 geo._SCHEDULE_DEFAULTS.clear()
                 geo._SCHEDULE_DEFAULTS.update(saved[1])
     if args.large and "classic" in parts:
         from canonforms.canon import canonical_form
 
         m15 = tube_mesh(375, 40)  # 15,002 vertices
-        med, lo, hi, _ = timeit(lambda: canonical_form(m15, "classic_mds", device=args.device), 1)
+        canonical_form(tube_mesh(30, 10), "classic_mds", device=args.device)  # compile outside the timing
+        med, lo, hi, _ = timeit(lambda: canonical_form(m15, "classic_mds", device=args.device), 3)
         large[f"classic_mds_end_to_end_n{m15.n_vertices}_s"] = [med, lo, hi]
     if large:
         print(json.dumps(large))

@@ -9,6 +9,10 @@ for s in "$@"; do
     tests) CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 130 python3 -m pytest -q -p no:cacheprovider \
              tests/test_geodesics.py tests/test_raster.py tests/test_clockmatch.py tests/test_smacof.py \
              tests/test_mds.py tests/test_device.py tests/test_cmbof.py tests/test_heat.py tests/test_sampling.py tests/test_dense.py tests/test_pose_kernel.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
+    s5) timeout 150 python3 bench/bench_smacof.py --device cuda --sizes 300 --peer-max-n 0 --iters 2 --repeat 5 --large --large-parts accelerated \
+             --nm-variants default --tag _large_s5 --fps-variants auto nograph hostloop sweep:4:8 sweep:8:4 2>&1 | tee "$OUT/s5.log" | grep -v "^|" | tail -30 ;;
+    s5tests) CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 100 python3 -m pytest -q -p no:cacheprovider \
+             tests/test_sampling.py tests/test_mds.py tests/test_geodesics.py -k "not opencl and (sampling or fps or accelerated or nystrom or schedules or lanes)" 2>&1 | tee "$OUT/tests_s5_cuda.log" | tail -12 ;;
     s4min) timeout 150 python3 bench/bench_smacof.py --device cuda --sizes 300 --peer-max-n 0 --iters 2 --repeat 2 --large --large-parts ls,accelerated \
              --nm-variants default --tag _large_s4 --pass-variants r4u2 r2u2 --fps-variants auto block:4:4 2>&1 | tee "$OUT/s4.log" | tail -30 ;;
     s4) timeout 240 python3 bench/bench_smacof.py --device cuda --sizes 400 --peer-max-n 0 --iters 5 --repeat 3 --large --nm-variants default --tag _large_s4 \

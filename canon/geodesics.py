@@ -253,6 +253,18 @@ class GeodesicSolver:
             return 1
         return _default_batch(self.n, max(1, n_rows), self._prop.bytes_per_cell, self.device)
 
+    def farthest(self, start: int, k: int):
+        """Farthest-point sampling on the device, or None (then sample row by row).
+
+        ``(idx, D)`` as :func:`canonforms.canon.sampling.farthest_point_sampling` returns them,
+        from :meth:`canonforms.kernels.geodesic.Propagator.farthest`; None for ``"heat"``
+        and where one-row batches do not run the ``sweep`` schedule (the Warp CPU's ``march``,
+        OpenCL).  ``start`` and ``k`` are checked by the caller.
+        """
+        if self._prop is None:
+            return None
+        return self._prop.farthest(int(start), int(k), tri=self.method == "fmm")
+
     def distances(self, sources, *, dtype=np.float64, out: np.ndarray | None = None) -> np.ndarray:
         """Distances from each source (or source group) to every vertex.
 

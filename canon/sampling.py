@@ -100,12 +100,22 @@ def farthest_point_sampling(V, F, k: int, *, seed: int | None = 0, start: int | 
             raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
         solver = _make_solver(V, F, method, device)
 
+    into = _fills_rows(solver)
+    if into:
+        # the propagation solver samples on the device where it can (same samples and rows)
+        got = solver.farthest(start, k)
+        if got is not None:
+            idx, D = got
+            if np.isnan(np.add.reduce(D, axis=1)).any():
+                bad = np.flatnonzero(np.isnan(D).any(axis=1))
+                if bad.size:
+                    raise ValueError(f"solver returned NaN distances from vertex {int(idx[bad[0]])}")
+            return idx, D
     idx = np.empty(k, dtype=np.int64)
     D = np.empty((k, n), dtype=np.float64)
     # distance of each vertex to the chosen set, -inf at the chosen ones (never picked again:
     # min(-inf, d) stays -inf for every non-NaN d, and NaN rows are rejected)
     nearest = np.full(n, np.inf)
-    into = _fills_rows(solver)
     nxt = start
     for i in range(k):
         src = np.array([nxt], dtype=np.int64)

@@ -163,6 +163,12 @@ CUDA_AUTO_SCHEDULE = "lanes"
 GRAPH_SWEEPS = True
 #: run the ``sweep``/``lanes`` update kernels compiled with fast math on CUDA
 FAST_MATH_ON_CUDA = True
+#: farthest-point sampling on the device (:meth:`Propagator.farthest`) where one-row batches run
+#: ``sweep``: the running minimum and its arg max stay on the device, the host waits once
+DEVICE_FPS = True
+#: ... and on CUDA one captured graph a sample, the convergence loop a device-side while loop
+#: (a CUDA 12.4 conditional node)
+DEVICE_FPS_GRAPH = True
 #: register cap of the CUDA ``lanes`` kernel: None (the compiler's choice), 64, 96 or 128
 LANES_MAX_REGISTERS = None
 #: batches of at most this many (row, vertex) cells keep their device scratch and captured graph
@@ -643,6 +649,71 @@ def sweep_threshold(delta: float, k: int) -> float:
 def sweep_advance_kernel(kbuf: wp.array(dtype=wp.int32)):
     # the sweep number lives on the device, so a sequence of sweeps is one replayable CUDA graph
     kbuf[0] = kbuf[0] + 1
+
+
+@wp.kernel
+def sweep_cond_kernel(kbuf: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), max_sweeps: int,
+                      irow: wp.array(dtype=wp.int32), cond: wp.array(dtype=wp.int32),
+                      sweeps: wp.array(dtype=wp.int32)):
+    # the host loop's test on the device: go on while the last sweep had work and the cap is not
+    # passed; at the stop, the row's sweep count (negative: stopped by the cap, not converged)
+    k = kbuf[0]
+    last = count[k - 1]
+    if last != 0 and k <= max_sweeps:
+        cond[0] = 1
+    else:
+        cond[0] = 0
+        if last != 0:
+            sweeps[irow[0]] = 2 - k
+        else:
+            sweeps[irow[0]] = k - 2
+
+
+@wp.kernel
+def fps_seed_kernel(chosen: wp.array(dtype=wp.int32), irow: wp.array(dtype=wp.int32),
+                    inv: wp.array(dtype=wp.int32), block: int, D: wp.array2d(dtype=float),
+                    stamp: wp.array2d(dtype=wp.int32)):
+    # one thread: the sample of row irow (caller numbering) is the source of the one-row batch
+    v = inv[chosen[irow[0]]]
+    D[0, v] = 0.0
+    stamp[0, v // block] = 1
+
+
+@wp.kernel
+def fps_row_kernel(K: wp.array2d(dtype=float), inv: wp.array(dtype=wp.int32), irow: wp.array(dtype=wp.int32),
+                   chosen: wp.array(dtype=wp.int32), res: wp.array2d(dtype=wp.float64),
+                   nearest: wp.array(dtype=float), best: wp.array(dtype=float)):
+    # caller vertex j: the row into res (BIG -> inf, as emit_kernel), the running minimum over
+    # the samples (-inf at a sample: never picked again) and its maximum.  The values are float32
+    # ones, so the float32 minimum equals the host's float64 one.
+    j = wp.tid()
+    i = irow[0]
+    d = K[0, inv[j]]
+    val = d
+    if d >= _HALF_BIG:
+        val = float(wp.inf)
+    res[i, j] = wp.float64(val)
+    m = wp.min(nearest[j], val)
+    if j == chosen[i]:
+        m = -float(wp.inf)
+    nearest[j] = m
+    wp.atomic_max(best, 0, m)
+
+
+@wp.kernel
+def fps_pick_kernel(nearest: wp.array(dtype=float), best: wp.array(dtype=float),
+                    irow: wp.array(dtype=wp.int32), chosen: wp.array(dtype=wp.int32)):
+    # the next sample: the lowest caller index holding the maximum (numpy.argmax's tie rule);
+    # chosen[i + 1] starts at n
+    j = wp.tid()
+    i = irow[0]
+    if nearest[j] == best[0]:
+        wp.atomic_min(chosen, i + 1, j)
+
+
+@wp.kernel
+def fps_next_kernel(irow: wp.array(dtype=wp.int32)):
+    irow[0] = irow[0] + 1
 
 
 @wp.kernel
@@ -1373,8 +1444,24 @@ class Propagator:
         return wp.array(sp, dtype=wp.int32, device=d), wp.array(si, dtype=wp.int32, device=d)
 
     def _run_sweep(self, sp, si, tri, inner, delta):
+        batch = sp.shape[0] - 1
+        ws, max_sweeps = self._sweep_workspace(batch, tri, inner, delta)
+        # dirty tick 1: every cell is evaluated the first time its block is visited
+        spd, sid = self._reset(ws, 1, sp, si)
+        wp.launch(sweep_seed_kernel, dim=batch, device=self.dev.name,
+                  inputs=[spd, sid, BLOCK, ws.D, ws.stamp])
+        c = self._converge(ws, max_sweeps)
+        # block visits per row and block: the sweep schedule's work relative to one pass
+        self.last_block_visits = float(c.sum()) / max(1, batch * self.topo.nblk)
+        self.last_evals = None
+        # a kept workspace is overwritten by the next run: hand back a copy
+        return wp.clone(ws.D) if self._ws is ws else ws.D
+
+    def _sweep_workspace(self, batch, tri, inner, delta):
+        """The ``sweep`` scratch and recorded launches of a batch shape (kept, see
+        :meth:`_workspace`), and the sweep cap."""
         t, d = self._wtopo, self.dev.name
-        batch, n, nblk = sp.shape[0] - 1, self.topo.n, self.topo.nblk
+        n, nblk = self.topo.n, self.topo.nblk
         # Bellman-Ford needs at most n rounds; rtol-sized re-improvements are bounded as well
         max_sweeps = 4 * n + 64
         # a work-list thread scans ``chunk`` blocks one after another (dependent reads): long
@@ -1396,15 +1483,92 @@ class Propagator:
         update = self._fast(sweep_update_kernel, sweep_update_kernel_fast)
         # the kernel is part of the key: the module flags may change between runs
         ws, _ = self._workspace(("sweep", batch, int(tri), inner, float(delta), update), batch * n, make)
-        # dirty tick 1: every cell is evaluated the first time its block is visited
-        spd, sid = self._reset(ws, 1, sp, si)
-        wp.launch(sweep_seed_kernel, dim=batch, device=d, inputs=[spd, sid, BLOCK, ws.D, ws.stamp])
-        c = self._converge(ws, max_sweeps)
-        # block visits per row and block: the sweep schedule's work relative to one pass
-        self.last_block_visits = float(c.sum()) / max(1, batch * nblk)
-        self.last_evals = None
-        # a kept workspace is overwritten by the next run: hand back a copy
-        return wp.clone(ws.D) if self._ws is ws else ws.D
+        return ws, max_sweeps
+
+    def farthest(self, start: int, k: int, *, tri: bool = True):
+        """Greedy farthest-point sampling from caller vertex ``start``, on the device.
+
+        The same samples and rows as :func:`canonforms.canon.sampling.farthest_point_sampling`
+        run row by row through :func:`propagate` (the same one-row ``sweep`` runs, the running
+        minimum in float32, which holds the float32 distances exactly, ties to the lowest
+        caller index), without a host round trip per row: each sample is reset, seed, the
+        sweeps until the work list is empty (``capture_while``), the row written into the
+        result, the minimum updated and its arg max taken, all on the device.  On CUDA with
+        ``DEVICE_FPS_GRAPH`` one sample is one captured graph (the convergence loop a
+        conditional node), replayed ``k`` times; elsewhere the same launches run uncaptured
+        (``capture_while`` then reads its condition on the host).
+
+        Returns ``(idx, D)``: ``(k,)`` int64 samples in caller order, ``(k, n)`` float64 rows
+        (``inf`` = not reached); ``None`` when ``DEVICE_FPS`` is off or this propagator's
+        one-row batches do not run the ``sweep`` schedule on Warp (then the caller samples row
+        by row).
+        """
+        if not DEVICE_FPS or not self.dev.is_warp or self.schedule_for(1) != "sweep":
+            return None
+        n, d = self.topo.n, self.dev.name
+        if not 1 <= k <= n or not 0 <= start < n:
+            raise ValueError(f"need 1 <= k <= n = {n} and 0 <= start < n, got k={k}, start={start}")
+        inner, _, delta = self._settings("sweep", 1)
+        with self._ws_lock:
+            ws, max_sweeps = self._sweep_workspace(1, tri, inner, delta)
+            key = (k, max_sweeps)
+            f = getattr(ws, "fps", None)
+            if f is None or f.key != key:
+                f = ws.fps = types.SimpleNamespace(
+                    key=key, graph=None,
+                    res=wp.empty((k, n), dtype=wp.float64, device=d),
+                    nearest=wp.empty(n, dtype=wp.float32, device=d),
+                    chosen=wp.empty(k + 1, dtype=wp.int32, device=d),
+                    sweeps=wp.zeros(k + 1, dtype=wp.int32, device=d),
+                    irow=wp.zeros(1, dtype=wp.int32, device=d),
+                    best=wp.zeros(1, dtype=wp.float32, device=d),
+                    cond=wp.zeros(1, dtype=wp.int32, device=d))
+            first = np.full(k + 1, n, dtype=np.int32)
+            first[0] = start
+            f.chosen.assign(first)
+            f.nearest.fill_(np.inf)
+            f.irow.zero_()
+            inv = self._wtopo.inv
+
+            def sweeps_until_done():
+                for _ in range(self.check_every):
+                    for launch in ws.launches:
+                        launch.launch()
+                wp.launch(sweep_cond_kernel, dim=1, device=d,
+                          inputs=[ws.kbuf, ws.count, max_sweeps, f.irow, f.cond, f.sweeps])
+
+            def one_sample():
+                ws.D.fill_(BIG)
+                ws.dirty.fill_(1)
+                ws.stamp.zero_()
+                ws.pend.zero_()
+                ws.count.zero_()
+                ws.kbuf.fill_(2)
+                f.cond.fill_(1)
+                f.best.fill_(-np.inf)
+                wp.launch(fps_seed_kernel, dim=1, device=d, inputs=[f.chosen, f.irow, inv, BLOCK, ws.D, ws.stamp])
+                wp.capture_while(f.cond, sweeps_until_done)
+                wp.launch(fps_row_kernel, dim=n, device=d,
+                          inputs=[ws.D, inv, f.irow, f.chosen, f.res, f.nearest, f.best])
+                wp.launch(fps_pick_kernel, dim=n, device=d, inputs=[f.nearest, f.best, f.irow, f.chosen])
+                wp.launch(fps_next_kernel, dim=1, device=d, inputs=[f.irow])
+
+            run = one_sample
+            if DEVICE_FPS_GRAPH and d.startswith("cuda") and not _FPS_GRAPH_FAILED:
+                if f.graph is None:
+                    f.graph = _capture_or_none(d, one_sample)
+                if f.graph is not None:
+                    run = lambda: wp.capture_launch(f.graph)  # noqa: E731
+            for _ in range(k):
+                run()
+            D = to_host(f.res, np.empty((k, n), dtype=np.float64))
+            idx = f.chosen.numpy()[:k].astype(np.int64)
+            sweeps = f.sweeps.numpy()[:k]
+        if (sweeps < 0).any():
+            raise RuntimeError(f"geodesic sweep did not converge in {max_sweeps} sweeps")
+        self.last_sweeps = int(sweeps[-1])
+        self.last_block_visits, self.last_evals = 0.0, None
+        return idx, D
 
     def _run_lanes(self, sp, si, tri, inner, delta):
         t, d = self._wtopo, self.dev.name
@@ -1525,6 +1689,28 @@ class Propagator:
         if self._perm is None:
             self._perm = wp.array(self.topo.perm.astype(np.int32), dtype=wp.int32, device=self.dev.name)
         return self._perm
+
+
+#: set when a capture of the farthest-point sampling graph failed (a driver without CUDA 12.4
+#: conditional nodes): the launches then run uncaptured, with a host read of the loop condition
+_FPS_GRAPH_FAILED = False
+
+
+def _capture_or_none(device: str, body):
+    """``body``'s launches captured as a CUDA graph, or None (and uncaptured runs from then on)
+    when the capture fails."""
+    global _FPS_GRAPH_FAILED
+    try:
+        with wp.ScopedCapture(device=device) as cap:
+            body()
+        return cap.graph
+    except Exception as exc:  # noqa: BLE001 - any capture failure falls back to the same launches
+        import warnings
+
+        _FPS_GRAPH_FAILED = True
+        warnings.warn(f"farthest-point sampling runs uncaptured: graph capture failed ({exc!r})",
+                      RuntimeWarning, stacklevel=3)
+        return None
 
 
 def _check_dtype(dtype) -> np.dtype:

@@ -149,3 +149,75 @@ def test_propagation_solver_path(method, device):
     # only to the propagation's 1e-6 relative replacement threshold, compounded along a path)
     tol = 1e-6 if not str(device).startswith("cuda") else 2e-5
     np.testing.assert_allclose(D, Dfull[idx], rtol=0, atol=1e-12 + tol * np.abs(Dfull).max())
+
+
+def _device_fps_solver(V, F, method, device):
+    """A propagation solver whose one-row batches run ``sweep`` (the device sampling path):
+    ``auto`` on CUDA, the ``sweep`` schedule asked for on the Warp CPU; None on OpenCL."""
+    from canonforms.canon.geodesics import GeodesicSolver
+
+    if str(device).startswith("opencl"):
+        return None
+    return GeodesicSolver(V, F, method=method, device=device,
+                          schedule="auto" if str(device).startswith("cuda") else "sweep")
+
+
+def _greedy_from_rows(D, start):
+    """The samples greedy max-min picks from the rows it was given (numpy.argmax's ties)."""
+    idx = [start]
+    nearest = np.full(D.shape[1], np.inf)
+    for i in range(D.shape[0] - 1):
+        np.minimum(nearest, D[i], out=nearest)
+        nearest[idx[-1]] = -np.inf
+        idx.append(int(np.argmax(nearest)))
+    return np.array(idx)
+
+
+@pytest.mark.skipif(not _HAS_GEODESICS, reason="canon/geodesics.py not present")
+@pytest.mark.parametrize("method", ["fmm", "graph"])
+def test_device_sampling_matches_row_by_row(method, device):
+    V, F = icosphere(3)  # 642 vertices: several sweep blocks
+    V = V * (1 + 0.05 * np.random.default_rng(1).random((len(V), 1)))
+    gs = _device_fps_solver(V, F, method, device)
+    if gs is None:
+        pytest.skip("OpenCL samples row by row (its twin runs the march schedule only)")
+    got = gs.farthest(5, 12)
+    assert got is not None, "a sweep solver must sample on the device"
+    idx, D = farthest_point_sampling(V, F, 12, start=5, solver=gs)
+    np.testing.assert_array_equal(idx, got[0])
+    assert idx.dtype == np.int64 and D.shape == (12, len(V)) and D.dtype == np.float64
+    # every sample is the arg max of the minimum over the rows returned with it
+    np.testing.assert_array_equal(idx, _greedy_from_rows(D, 5))
+    assert gs._prop.last_sweeps > 0
+    # the same as sampling row by row through distances()
+    rows = np.concatenate([gs.distances([v]) for v in idx])
+    if gs.deterministic or str(device) == "cpu":
+        np.testing.assert_array_equal(D, rows)
+        gs.farthest = lambda *a: None  # the row-by-row loop, same solver
+        idx2, D2 = farthest_point_sampling(V, F, 12, start=5, solver=gs)
+        np.testing.assert_array_equal(idx2, idx)
+        np.testing.assert_array_equal(D2, D)
+    else:
+        np.testing.assert_allclose(D, rows, rtol=0, atol=2e-5 * np.abs(rows).max())
+
+
+@pytest.mark.skipif(not _HAS_GEODESICS, reason="canon/geodesics.py not present")
+def test_device_sampling_disconnected_and_all_vertices(device):
+    V, F = icosphere(1)
+    n = len(V)
+    V3 = np.r_[V, V + [4.0, 0, 0], V + [0, 4.0, 0]]
+    F3 = np.r_[F, F + n, F + 2 * n]
+    gs = _device_fps_solver(V3, F3, "fmm", device)
+    if gs is None:
+        pytest.skip("OpenCL samples row by row")
+    idx, D = farthest_point_sampling(V3, F3, 5, start=n + 7, solver=gs)
+    # inf is the farthest, ties go to the lowest index: vertex 0, then vertex 2n
+    assert idx[0] == n + 7 and idx[1] == 0 and idx[2] == 2 * n
+    assert np.isinf(D[0, :n]).all() and np.isfinite(D[0, n:2 * n]).all()
+    np.testing.assert_array_equal(idx, _greedy_from_rows(D, n + 7))
+    # k = n: every vertex once; a second call reuses the kept workspace
+    for _ in range(2):
+        idx, D = farthest_point_sampling(V3, F3, 3 * n, start=0, solver=gs)
+        np.testing.assert_array_equal(np.sort(idx), np.arange(3 * n))
+    with pytest.raises(ValueError, match="k <= n"):
+        gs.farthest(0, 3 * n + 1)
