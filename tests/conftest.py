@@ -14,6 +14,22 @@ _only = [b.strip() for b in os.environ.get("CANONFORMS_TEST_BACKENDS", "").split
 BACKENDS = [b for b in available_backends() if not _only or b in _only]
 
 
+
+
+def _warp_cpu_compiles() -> bool:
+    """Whether this Warp can build CPU kernels (the GPU box's Warp ships without its CPU compiler)."""
+    import warp as wp
+
+    wp.init()
+    return bool(wp.is_cpu_available())
+
+
+#: tests that need the Warp CPU by design (a Warp == OpenCL comparison, the CUDA thread layout
+#: emulated on the CPU): skipped, not failed, where Warp cannot compile for the CPU
+needs_warp_cpu = pytest.mark.skipif(not _warp_cpu_compiles(),
+                                    reason="this Warp cannot compile CPU kernels (no CPU compiler)")
+
+
 def pytest_report_header(config):
     return f"canonforms backends: {', '.join(BACKENDS)}"
 

@@ -19,6 +19,7 @@ from canonforms.kernels.clockmatch import (
     view_blocks,
     view_distance_matrix,
 )
+from conftest import needs_warp_cpu
 
 RTOL = 1e-6
 
@@ -119,6 +120,7 @@ def test_rotated_copy_is_at_distance_zero(device, rng):
     assert D[0, 2] > 1.0
 
 
+@needs_warp_cpu
 @pytest.mark.skipif(
     not any(b.startswith("opencl") for b in available_backends()), reason="needs an OpenCL device"
 )

@@ -19,6 +19,7 @@ from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from canonforms.kernels.raster import render_depth, view_basis
+from conftest import needs_warp_cpu
 
 AMBIGUOUS = 1e-4
 DEPTH_TOL = 1e-5
@@ -215,6 +216,7 @@ def test_batch_equals_single_views(device, rng):
         np.testing.assert_array_equal(batch[i], single[0], err_msg=f"view {i}")
 
 
+@needs_warp_cpu
 @pytest.mark.parametrize("per_thread", [1, 7])
 def test_warp_thread_layouts_agree(rng, per_thread):
     # CUDA runs one triangle a thread, the Warp CPU path one view a thread: run the
