@@ -111,6 +111,16 @@ the same order and agree to float32 rounding.  On a GPU, ``sweep`` and
 halos (monotone updates, so the fixed point is the same), and values differ by
 ``rtol``-sized steps between runs and batch compositions.
 
+Farthest-point sampling (:meth:`Propagator.farthest`, used by
+:func:`canonforms.canon.sampling.farthest_point_sampling` for accelerated MDS)
+runs its one-row ``sweep`` batches back to back on the device: the running
+minimum over the samples and its arg max (ties to the lowest caller index, as
+``numpy.argmax``) are two small kernels, the next source is read on the device,
+and on CUDA each sample is one captured graph whose convergence loop is a
+conditional while node, so the host waits once, for the ``(k, n)`` result.
+Same samples and rows as the row-by-row host loop (bit-identical on the Warp
+CPU, where the loop condition is read on the host).
+
 Output: :func:`propagate` (rows of given sources) and
 :func:`propagate_all_pairs` write the caller-order result on the device with
 one kernel (``BIG`` -> ``inf``, float32 or float64; all pairs sourced in

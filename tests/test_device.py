@@ -33,10 +33,15 @@ def test_missing_backend_is_clear():
 
 
 def test_default_and_scoped_override():
-    assert dev.resolve_device(None).name == dev.get_default_device()
+    # the default is "cpu" unless CANONFORMS_DEVICE names another (the GPU box's test runs do)
+    before = dev.resolve_device(None).name
+    assert before == dev.resolve_device(dev.get_default_device()).name
     with dev.use_device("opencl"):
         assert dev.resolve_device(None).name == "opencl:0"
-    assert dev.resolve_device(None).name == "cpu"
+    assert dev.resolve_device(None).name == before
+    with dev.use_device("cpu"):
+        assert dev.resolve_device(None).name == "cpu"
+    assert dev.resolve_device(None).name == before
 
 
 def test_follows_warp_data():
