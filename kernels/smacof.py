@@ -45,14 +45,15 @@ a trip and the storage of ``D`` are compile-time constants), so a CUDA build
 holds only the accumulators it uses.  The earlier single kernel chose the
 compensation at run time, so both sets were compiled in: 204 registers a
 thread on an NVIDIA H100, one 256-thread block an SM, too few warps to hide
-the memory latency (the new builds' register counts are still to be read:
-bench/diag_gpu_profile.py lists them).  Measured, 100
-iterations at n = 15,000 (bench/results/, session 4, NVIDIA H200): 0.066 s
-for the default form (4 rows a block, one column a trip), 0.166 s with
-precise sqrt and division, 0.076 s for 2 rows x 2 columns, 0.127 s for
-4 rows x 2 columns; the earlier kernel took 0.127 s on an NVIDIA H100
-(session 3).  ``D`` may be stored as float16 (scaled by its maximum) on Warp
-devices: half the bytes a pass, 0.064 s against 0.066 s there.
+the memory latency; the default build now has 119-122 (bench/diag_gpu_profile.py
+lists them).  Measured, 100 iterations at n = 15,000 on an NVIDIA H100 in one
+run (bench/results/gpu_h100_2026-12-13_session5.md): 0.067 s for the default
+form (4 rows a block, one column a trip), 0.170 s with precise sqrt and
+division, 0.077 s for 2 rows x 2 columns, 0.128 s for 4 rows x 2 columns,
+0.140 s for 4 x 4; the earlier kernel took 0.127 s there (session 3), and an
+NVIDIA H200 gives the same figures within 2%.  ``D`` may be stored as float16
+(scaled by its maximum) on Warp devices: half the bytes a pass, 0.064 s
+against 0.067 s.
 
 Non-metric SMACOF
 -----------------
@@ -236,13 +237,14 @@ def guttman_pass_kernel(rows: int = 4, unroll: int = 1, compensated: bool = True
     return wp.kernel(guttman_pass, **opts)
 
 
-#: use the fast-math pass on CUDA (set False to run the precise one there; 2.5x slower, H200)
+#: use the fast-math pass on CUDA (set False to run the precise one there; 2.5x slower, H100)
 FAST_MATH_ON_CUDA = True
 #: register cap of the CUDA pass: None (the compiler's choice)
 GUTTMAN_MAX_REGISTERS = None
 #: rows a block owns, columns a thread visits per trip and threads a block, for the CUDA pass:
-#: 4 / 1 / 256 was the fastest measured (NVIDIA H200, 100 iterations at n = 15k: 0.066 s; 2 rows
-#: x 2 columns 0.076 s, 4 x 2 0.127 s); bench_smacof.py --large --pass-variants times others
+#: 4 / 1 / 256 was the fastest measured (NVIDIA H100, 100 iterations at n = 15k: 0.067 s; 2 rows
+#: x 2 columns 0.077 s, 4 x 2 0.128 s, 4 x 4 0.140 s; the H200 within 2%);
+#: bench_smacof.py --large --pass-variants times others
 GUTTMAN_CUDA_ROWS = 4
 GUTTMAN_CUDA_UNROLL = 1
 GUTTMAN_CUDA_BLOCK = BLOCK
