@@ -78,6 +78,10 @@ def farthest_point_sampling(V, F, k: int, *, seed: int | None = 0, start: int | 
       deterministic for a given solver, ``seed`` and ``start``.
     * A chosen vertex is never chosen again, even where a solver's distances
       are slightly negative (the heat method can give that).
+    * With a propagation solver whose one-row batches run the ``sweep``
+      schedule (CUDA by default), the whole loop runs on the device
+      (:meth:`canonforms.kernels.geodesic.Propagator.farthest`): the same
+      samples and rows, one host wait instead of one a sample.
     """
     V = as_vertices(V)
     F = as_faces(F, V.shape[0])

@@ -221,3 +221,19 @@ def test_device_sampling_disconnected_and_all_vertices(device):
         np.testing.assert_array_equal(np.sort(idx), np.arange(3 * n))
     with pytest.raises(ValueError, match="k <= n"):
         gs.farthest(0, 3 * n + 1)
+
+
+@pytest.mark.skipif(not _HAS_GEODESICS, reason="canon/geodesics.py not present")
+def test_graph_capture_failure_falls_back(monkeypatch):
+    # a driver without conditional graph nodes: the capture fails once, a warning says so, and
+    # from then on the same launches run uncaptured
+    from canonforms.kernels import geodesic as geo
+
+    monkeypatch.setattr(geo, "_FPS_GRAPH_FAILED", False)
+
+    def body():
+        raise RuntimeError("conditional nodes need CUDA 12.4")
+
+    with pytest.warns(RuntimeWarning, match="uncaptured"):
+        assert geo._capture_or_none("cpu", body) is None
+    assert geo._FPS_GRAPH_FAILED
