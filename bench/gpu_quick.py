@@ -45,7 +45,7 @@ def main():
         pose.DEVICE_SCORER_ON_CUDA = True
     import warp as wp
 
-    from canonforms.canon import Mesh, canonical_form, geodesic_distances
+    from canonforms.canon import canonical_form, geodesic_distances
     from canonforms.canon.meshops import icosphere
 
     dev = args.device

@@ -431,7 +431,6 @@ def _smooth_newton(N, R, deltas, n_iter, tol):
     smoothed minimiser tends to the true one as ``delta -> 0``; the caller
     keeps the result only if the true objective did not increase.
     """
-    m = N.shape[0]
     unit = float(np.linalg.norm(N, axis=1).mean()) or 1.0
     eye = np.eye(3)
 

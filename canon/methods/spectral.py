@@ -25,7 +25,6 @@ Ambiguities and how they are fixed (deterministically):
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import connected_components
 
