@@ -1396,9 +1396,7 @@ class Propagator:
         d = self.dev.name
 
         def block_of_sweeps():
-            for _ in range(self.check_every):
-                for launch in ws.launches:
-                    launch.launch()
+            self._launch_sweeps(ws)
 
         run = block_of_sweeps
         if GRAPH_SWEEPS and d.startswith("cuda"):
@@ -1442,14 +1440,26 @@ class Propagator:
             count=wp.zeros(max_sweeps + 2 + self.check_every, dtype=wp.int32, device=d),
             kbuf=wp.zeros(1, dtype=wp.int32, device=d))
 
-    def _reset(self, ws, dirty_tick, sp, si):
-        """Fresh state for a run: distances BIG, dirty ticks, stamps, counts, sweep number 2."""
+    def _launch_sweeps(self, ws):
+        """The ``check_every`` sweeps between two checks of the work list (recorded launches)."""
+        for _ in range(self.check_every):
+            for launch in ws.launches:
+                launch.launch()
+
+    @staticmethod
+    def _reset_state(ws, dirty_tick):
+        """Distances BIG, dirty ticks, stamps, counts, sweep number 2 (device work only, so it
+        can be captured)."""
         ws.D.fill_(BIG)
         ws.dirty.fill_(dirty_tick)
         ws.stamp.zero_()
         ws.pend.zero_()
         ws.count.zero_()
         ws.kbuf.fill_(2)
+
+    def _reset(self, ws, dirty_tick, sp, si):
+        """Fresh state for a run (:meth:`_reset_state`) and its source CSR on the device."""
+        self._reset_state(ws, dirty_tick)
         d = self.dev.name
         return wp.array(sp, dtype=wp.int32, device=d), wp.array(si, dtype=wp.int32, device=d)
 
@@ -1541,19 +1551,13 @@ class Propagator:
             inv = self._wtopo.inv
 
             def sweeps_until_done():
-                for _ in range(self.check_every):
-                    for launch in ws.launches:
-                        launch.launch()
+                self._launch_sweeps(ws)
                 wp.launch(sweep_cond_kernel, dim=1, device=d,
                           inputs=[ws.kbuf, ws.count, max_sweeps, f.irow, f.cond, f.sweeps])
 
             def one_sample():
-                ws.D.fill_(BIG)
-                ws.dirty.fill_(1)
-                ws.stamp.zero_()
-                ws.pend.zero_()
-                ws.count.zero_()
-                ws.kbuf.fill_(2)
+                # dirty tick 1, as _run_sweep
+                self._reset_state(ws, 1)
                 f.cond.fill_(1)
                 f.best.fill_(-np.inf)
                 wp.launch(fps_seed_kernel, dim=1, device=d, inputs=[f.chosen, f.irow, inv, BLOCK, ws.D, ws.stamp])
