@@ -141,14 +141,25 @@ def test_propagation_solver_path(method, device):
     from canonforms.canon.geodesics import GeodesicSolver
 
     V, F = icosphere(2)
+    # random radii break the icosahedral symmetry (exact ties would be decided by rounding)
+    V = V * (1 + 0.05 * np.random.default_rng(3).random((len(V), 1)))
     gs = GeodesicSolver(V, F, method=method, device=device)
     idx, D = farthest_point_sampling(V, F, 10, seed=2, method=method, device=device)
     Dfull = np.asarray(gs.distances(np.arange(len(V))), dtype=np.float64)
-    np.testing.assert_array_equal(idx, brute_force_fps(Dfull, int(idx[0]), 10))
     # GPU schedules are not bit-reproducible (blocks race on their halos; each value is final
     # only to the propagation's 1e-6 relative replacement threshold, compounded along a path)
     tol = 1e-6 if not str(device).startswith("cuda") else 2e-5
-    np.testing.assert_allclose(D, Dfull[idx], rtol=0, atol=1e-12 + tol * np.abs(Dfull).max())
+    atol = 1e-12 + tol * np.abs(Dfull).max()
+    np.testing.assert_allclose(D, Dfull[idx], rtol=0, atol=atol)
+    if gs.deterministic:
+        np.testing.assert_array_equal(idx, brute_force_fps(Dfull, int(idx[0]), 10))
+    else:
+        # the rows sampled one at a time and the all-pairs rows differ by up to atol: each sample
+        # must be farthest within that, not necessarily the brute force's pick of a near tie
+        for i in range(1, 10):
+            nearest = Dfull[idx[:i]].min(axis=0)
+            nearest[idx[:i]] = -np.inf
+            assert nearest[idx[i]] >= nearest.max() - 2 * atol, f"sample {i}"
 
 
 def _device_fps_solver(V, F, method, device):
