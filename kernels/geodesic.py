@@ -1531,11 +1531,12 @@ class Propagator:
         inner, _, delta = self._settings("sweep", 1)
         with self._ws_lock:
             ws, max_sweeps = self._sweep_workspace(1, tri, inner, delta)
-            key = (k, max_sweeps)
+            # the workspace is this shape's already (n, tri, settings): its sampling scratch and
+            # graph are kept per sample count
             f = getattr(ws, "fps", None)
-            if f is None or f.key != key:
+            if f is None or f.k != k:
                 f = ws.fps = types.SimpleNamespace(
-                    key=key, graph=None,
+                    k=k, graph=None,
                     res=wp.empty((k, n), dtype=wp.float64, device=d),
                     nearest=wp.empty(n, dtype=wp.float32, device=d),
                     chosen=wp.empty(k + 1, dtype=wp.int32, device=d),
