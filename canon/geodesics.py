@@ -358,10 +358,21 @@ class GeodesicSolver:
             on the device, no host copy, for callers that stay on the GPU.  A
             C-contiguous array of ``dtype`` is filled in place and returned
             (reusing one skips the page faults of a fresh 400–800 MB allocation).
+            A ``numpy.memmap`` (e.g. ``numpy.lib.format.open_memmap(path, "w+",
+            dtype, (n, n))``) is a disk-backed matrix: rows stream to it batch by
+            batch and it is symmetrised tile by tile, so only a batch of rows is
+            in memory (for n where RAM is short).
 
         Returns
         -------
         D : (n, n) numpy array or ``warp.array`` of ``dtype``
+
+        Raises
+        ------
+        canonforms.canon.memory.MemoryPlanError
+            Before any large allocation, when the job's estimated peak memory
+            (:meth:`memory_plan`) exceeds what is free; the message names the
+            need, the free memory and the options.
         """
         dt = _as_dtype(dtype)
         if isinstance(out, np.ndarray):
@@ -373,6 +384,9 @@ class GeodesicSolver:
         if self.method == "heat":
             if isinstance(out, str) and out == "warp":
                 raise ValueError("out='warp' is not available for method='heat' (a host solver)")
+            self.memory_plan(dtype=dt, out=out).check()
+            if isinstance(out, np.memmap):
+                return self._all_pairs_streamed(out, symmetrize=symmetrize, dtype=dt)
             D = self._heat.all_pairs(symmetrize=symmetrize, dtype=dt)
             if isinstance(out, np.ndarray):
                 out[...] = D
@@ -380,11 +394,64 @@ class GeodesicSolver:
             return D
         from ..kernels.geodesic import propagate_all_pairs
 
+        self.memory_plan(dtype=dt, out=out).check()
+        if isinstance(out, np.memmap):
+            return self._all_pairs_streamed(out, symmetrize=symmetrize, dtype=dt)
         if isinstance(out, str) and out == "warp" and not self.device.is_warp:
             raise ValueError(f"out='warp' needs a Warp device ('cpu' or 'cuda'), got {self.device.name!r}")
         b = self._batch(self.n)
         return propagate_all_pairs(self._prop, tri=self.method == "fmm", symmetric=symmetrize,
                                    batch_size=b, dtype=dt, out=out)
+
+
+    def memory_plan(self, *, dtype=np.float64, out="numpy", consumer: str = "none", **free):
+        """The :class:`canonforms.canon.memory.MemoryPlan` of :meth:`all_pairs` (and a consumer).
+
+        ``out`` as for :meth:`all_pairs` (a ``numpy.memmap`` plans a matrix on
+        disk, ``"warp"`` one kept on the device); ``consumer`` and the
+        ``host_free`` / ``device_free`` overrides as for
+        :func:`canonforms.canon.memory.plan_all_pairs`.
+        """
+        from .memory import plan_all_pairs
+
+        dev = self.device if self.method != "heat" else "cpu"
+        batch = self.batch_size if self.batch_size is not None else None
+        return plan_all_pairs(self.n, device=dev, method=self.method, dtype=dtype, consumer=consumer,
+                              batch_rows=batch, to_disk=isinstance(out, np.memmap),
+                              keep_on_device=isinstance(out, str) and out == "warp", **free)
+
+    def _all_pairs_streamed(self, out: np.memmap, *, symmetrize: bool, dtype) -> np.memmap:
+        """All pairs into a memory-mapped ``out``: row batches, then tile-wise symmetrisation.
+
+        Only one batch of rows and two ``(tile, tile)`` tiles are in memory at
+        a time; the result equals the in-memory :meth:`all_pairs` (the same
+        rows, the same minimum -- or, for ``"heat"``, mean -- of ``D`` and
+        ``D.T``, the same zero diagonal).
+        """
+        if out.shape != (self.n, self.n) or out.dtype != dtype or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous ({self.n}, {self.n}) {dtype} memmap, "
+                             f"got {out.shape} {out.dtype}")
+        b = self.batch_size or max(1, min(self.n, (256 * 2 ** 20) // (12 * self.n)))
+        for j in range(0, self.n, b):
+            rows = np.arange(j, min(j + b, self.n), dtype=np.int64)
+            self.distances(rows, dtype=dtype, out=out[j:j + b])
+        if symmetrize:
+            _symmetrize_tiles(out, "mean" if self.method == "heat" else "min")
+        np.fill_diagonal(out, 0.0)
+        out.flush()
+        return out
+
+
+def _symmetrize_tiles(D: np.ndarray, how: str, tile: int = 2048) -> None:
+    """``D <- min(D, D.T)`` or ``(D + D.T) / 2`` in place, tile by tile (no ``(n, n)`` temporary)."""
+    n = D.shape[0]
+    for i in range(0, n, tile):
+        for j in range(i, n, tile):
+            a = np.asarray(D[i:i + tile, j:j + tile])
+            bt = np.asarray(D[j:j + tile, i:i + tile]).T
+            m = np.minimum(a, bt) if how == "min" else 0.5 * (a + bt)
+            D[i:i + tile, j:j + tile] = m
+            D[j:j + tile, i:i + tile] = m.T
 
 
 def _as_dtype(dtype) -> np.dtype:
@@ -422,7 +489,10 @@ def geodesic_distances(V, F=None, sources=None, *, method: str = "fmm", device=N
         Of the result; ``float32`` halves the copy off the device.
     out : {"numpy", "warp"} or (n, n) numpy array
         All pairs only: ``"warp"`` returns the device ``warp.array``, an array
-        is filled in place (see :meth:`GeodesicSolver.all_pairs`).
+        is filled in place, a ``numpy.memmap`` is a disk-backed matrix (see
+        :meth:`GeodesicSolver.all_pairs`).  All-pairs jobs check their memory
+        plan first and raise :class:`canonforms.canon.memory.MemoryPlanError`
+        when they cannot fit.
     tol : Tolerances
 
     Returns

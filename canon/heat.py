@@ -50,7 +50,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
-from .mesh import as_mesh_arrays
+from .mesh import as_mesh_arrays, unique_edges
 from .operators import cotan_laplacian, face_gradient_operator, mass_matrix
 
 __all__ = [
@@ -107,10 +107,7 @@ def _boundary_vertices(F: np.ndarray, n: int) -> np.ndarray:
 
 def _mean_edge_length(V: np.ndarray, F: np.ndarray) -> tuple[float, np.ndarray]:
     """Mean length over unique edges (as ``Mesh.mean_edge_length``) and those edges."""
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    E.sort(axis=1)
-    E = np.unique(E, axis=0)
-    E = E[E[:, 0] != E[:, 1]]
+    E = unique_edges(F)
     if len(E) == 0:
         return 0.0, E
     return float(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1).mean()), E

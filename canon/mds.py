@@ -39,6 +39,8 @@ __all__ = [
 
 # below this size a dense eigh is as fast as ARPACK and has no convergence caveats
 _EIGH_MAX_N = 500
+# side of the tiles in which large matrices are checked and streamed
+_CHECK_TILE = 2048
 
 
 # ----------------------------------------------------------------------------- validation
@@ -56,14 +58,26 @@ def _as_dissimilarities(D, *, tol: Tolerances, name: str = "dissimilarities D") 
     n = arr.shape[0]
     if n < 2:
         raise ValueError(f"{name} needs at least 2 points, got n = {n}")
-    if not np.all(np.isfinite(arr)):
+    # checked tile by tile: no (n, n) temporaries (a memory-mapped D stays on disk)
+    finite, lo, hi, asym = True, np.inf, 0.0, 0.0
+    t = _CHECK_TILE
+    for i in range(0, n, t):
+        for j in range(i, n, t):
+            a = np.asarray(arr[i:i + t, j:j + t])
+            finite = finite and bool(np.isfinite(a).all())
+            if not finite:
+                break
+            lo, hi = min(lo, float(a.min())), max(hi, float(a.max()))
+            asym = max(asym, float(np.abs(a - np.asarray(arr[j:j + t, i:i + t]).T).max()))
+        if not finite:
+            break
+    if not finite:
         raise ValueError(
             f"{name} contains NaN/inf (disconnected mesh? use canonforms.canon.geodesics.finite_distances)"
         )
-    if arr.min() < 0:
-        raise ValueError(f"{name} must be non-negative, got min {float(arr.min()):.3g}")
-    scale = float(arr.max()) or 1.0
-    asym = float(np.abs(arr - arr.T).max())
+    if lo < 0:
+        raise ValueError(f"{name} must be non-negative, got min {lo:.3g}")
+    scale = hi or 1.0
     if asym > tol.symmetric_rel * scale:
         raise ValueError(
             f"{name} must be symmetric: max |D - D.T| = {asym:.3g} (relative {asym / scale:.2g});"
@@ -207,10 +221,14 @@ def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device
                                          max_iter=max_iter, tol=tol)
     if is_warp:
         D = D.numpy()
+    on_disk = isinstance(D, np.memmap)
     D = _as_dissimilarities(D, tol=tol)
     n = D.shape[0]
     k = _check_n_components(n_components, n)
     dtype = D.dtype
+    if on_disk and n > _EIGH_MAX_N:
+        # disk-backed: apply J D2 J row block by row block, squaring each block as it is read
+        return _fix_signs(_streamed_scaling(D, k, squared))
     D2 = D if squared else D * D  # (n, n), a copy either way below
     if squared:
         D2 = D2.copy()
@@ -231,6 +249,30 @@ def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device
         w, V = _top_eigh(apply, n, k, np.float64)
     X = V * np.sqrt(np.clip(w, 0.0, None))[None, :]
     return _fix_signs(X)
+
+
+def _streamed_scaling(D: np.memmap, k: int, squared: bool) -> np.ndarray:
+    """Classical scaling of a memory-mapped ``D``: eigsh on ``v -> J D2 J v`` streamed in row blocks.
+
+    Only a block of rows (about 256 MiB) is in memory at a time; every
+    operator application reads ``D`` once from the page cache or the disk.
+    """
+    n = D.shape[0]
+    rows = max(1, (256 * 2 ** 20) // (8 * n))
+
+    def apply(v):
+        v = np.asarray(v, dtype=np.float64)
+        c = v - v.mean(axis=0)
+        y = np.empty((n,) + c.shape[1:])
+        for i in range(0, n, rows):
+            blk = np.asarray(D[i:i + rows], dtype=np.float64)
+            if not squared:
+                blk = blk * blk
+            y[i:i + rows] = blk @ c
+        return -0.5 * (y - y.mean(axis=0))
+
+    w, V = _top_eigh(apply, n, k, np.float64)
+    return V * np.sqrt(np.clip(w, 0.0, None))[None, :]
 
 
 def _is_warp_array(D) -> bool:

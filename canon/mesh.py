@@ -86,6 +86,25 @@ def as_mesh_arrays(V, F) -> tuple[np.ndarray, np.ndarray]:
     return Va, Fa
 
 
+def unique_edges(F) -> np.ndarray:
+    """Sorted unique undirected edges of the triangles ``F (m, 3)``: ``(e, 2) int64``, ``E[:, 0] < E[:, 1]``.
+
+    Rows are in lexicographic order; self edges (a face with a repeated index)
+    are dropped.  Each edge is encoded as one int64 key ``i * n + j`` so that
+    a 1-D unique does the work (``numpy.unique(axis=0)`` sorts structured rows,
+    some hundred times slower on large meshes).
+    """
+    F = np.asarray(F, dtype=np.int64)
+    if F.size == 0:
+        return np.empty((0, 2), dtype=np.int64)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    E.sort(axis=1)
+    E = E[E[:, 0] != E[:, 1]]
+    n = int(F.max()) + 1
+    key = np.unique(E[:, 0] * n + E[:, 1])
+    return np.stack([key // n, key % n], axis=1)
+
+
 @dataclass(frozen=True, eq=False)
 class Mesh:
     """An immutable triangle mesh.
@@ -137,11 +156,7 @@ class Mesh:
     @cached_property
     def edges(self) -> np.ndarray:
         """Unique undirected edges, ``(e, 2) int64`` with ``edges[:, 0] < edges[:, 1]``."""
-        F = self.faces
-        E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-        E.sort(axis=1)
-        E = np.unique(E, axis=0)
-        E = E[E[:, 0] != E[:, 1]]  # a face with a repeated index has a zero-length self edge
+        E = unique_edges(self.faces)
         E.setflags(write=False)
         return E
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .mesh import unique_edges
 from .tolerances import TOL, Tolerances
 
 __all__ = [
@@ -90,10 +91,7 @@ def mass_matrix(V: np.ndarray, F: np.ndarray) -> sp.dia_matrix:
 
 def edge_adjacency(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
     """Symmetric ``(n, n)`` matrix of Euclidean edge lengths (the edge graph)."""
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    E.sort(axis=1)
-    E = np.unique(E, axis=0)
-    E = E[E[:, 0] != E[:, 1]]
+    E = unique_edges(F)
     w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     w = np.maximum(w, TOL.clamp)  # csgraph treats an explicit 0 as "no edge"
     n = len(V)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .mesh import Mesh
+from .mesh import Mesh, unique_edges
 from .procrustes import procrustes_residual
 
 __all__ = ["unique_edges", "edge_length_distortion", "laplacian_detail_error", "pose_residual"]
@@ -49,15 +49,6 @@ def _pair(mesh: Mesh, form):
     if not np.all(np.isfinite(X)):
         raise ValueError("form has non-finite vertices")
     return np.asarray(mesh.vertices, dtype=np.float64), X
-
-
-def unique_edges(F: np.ndarray) -> np.ndarray:
-    """``(e, 2)`` sorted unique vertex pairs of the triangles ``F (m, 3)`` (no self-loops)."""
-    F = np.asarray(F)
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    E.sort(axis=1)
-    E = np.unique(E, axis=0)
-    return E[E[:, 0] != E[:, 1]]
 
 
 def edge_length_distortion(mesh: Mesh, form, *, rescale: bool = True) -> dict:

@@ -17,6 +17,12 @@ original vertex by inverse-distance weighting of the embeddings of its 4
 nearest simplified vertices (nearest in the original space; this smooths the
 canonical form at the scale of the coarse edges).
 
+Memory: the all-pairs rows (classic, LS, non-metric) check their memory plan
+(:mod:`canonforms.canon.memory`) before the geodesics run and raise
+:class:`~canonforms.canon.memory.MemoryPlanError` -- naming the need, the
+free memory and the options -- when the matrix and the solver's copies
+cannot fit; ``simplify_to=`` or an accelerated row then runs instead.
+
 Disconnected meshes: geodesics between components are infinite; they are
 replaced by the largest finite distance (``finite_distances(D, fill="max")``),
 which places the components about one diameter apart.  FastMap and the
@@ -69,9 +75,18 @@ def _carry_back(V, Vc, Fc, Xc, k: int = 4):
     return np.einsum("nk,nkd->nd", w, Xc[idx])
 
 
-def _all_pairs(V, F, geodesic_method, device):
+def _plan(V, geodesic_method, device, consumer, **kw):
+    """Refuse, before the geodesics run, an all-pairs job that cannot fit (MemoryPlanError)."""
+    from ..memory import plan_all_pairs
+
+    dev = "cpu" if geodesic_method == "heat" else device
+    plan_all_pairs(len(V), device=dev, method=geodesic_method, consumer=consumer, **kw).check()
+
+
+def _all_pairs(V, F, geodesic_method, device, consumer):
     from ..geodesics import finite_distances, geodesic_distances
 
+    _plan(V, geodesic_method, device, consumer)
     D = geodesic_distances(V, F, method=geodesic_method, device=device)
     if not np.all(np.isfinite(D)):
         D = finite_distances(D, fill="max")
@@ -123,10 +138,11 @@ def classic_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", simpli
             from ..geodesics import geodesic_distances
 
             # a connected mesh has no inf to replace (finite_distances is the identity): keep D on the GPU
+            _plan(V, geodesic_method, dev.name, "classical", dtype=np.float32, keep_on_device=True)
             D = geodesic_distances(V, F, method=geodesic_method, device=dev.name, dtype=np.float32,
                                    out="warp")
             return classical_scaling(D, 3, device=dev.name, solver="subspace")
-        return classical_scaling(_all_pairs(V, F, geodesic_method, device), 3)
+        return classical_scaling(_all_pairs(V, F, geodesic_method, device, "classical"), 3)
 
     return _with_simplification(mesh, simplify_to, embed)
 
@@ -178,7 +194,7 @@ def ls_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", max_iter: i
     from ..mds import smacof
 
     def embed(V, F):
-        D = _all_pairs(V, F, geodesic_method, device)
+        D = _all_pairs(V, F, geodesic_method, device, "smacof")
         return smacof(D, n_components=3, metric=True, init="classical", max_iter=max_iter, rtol=rtol,
                       device=device, storage=storage).embedding_
 
@@ -203,7 +219,7 @@ def nonmetric_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", max_
     from ..mds import smacof
 
     def embed(V, F):
-        D = _all_pairs(V, F, geodesic_method, device)
+        D = _all_pairs(V, F, geodesic_method, device, "smacof_nonmetric")
         X = smacof(D, n_components=3, metric=False, init="classical", max_iter=max_iter, rtol=rtol,
                    device=device).embedding_
         d = np.linalg.norm(X[:, None, :] - X[None, :, :], axis=2) if len(X) <= 4000 else None
