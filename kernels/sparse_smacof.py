@@ -1,0 +1,460 @@
+"""Sparse-weight Guttman transform (NVIDIA Warp + OpenCL twin) and a device conjugate-gradient solve.
+
+SMACOF with weights on a *given pair list* only (the Euclidean canonical
+forms of Pickup et al. 2015: mesh edges plus feature-point pairs; every other
+pair has weight 0).  For the stress ``sigma(X) = sum_{pairs} w_ij (delta_ij -
+d_ij(X))^2`` the Guttman update is ``V X+ = B(X) X`` with ``V`` the weight
+Laplacian (``V_ij = -w_ij``, ``V_ii = sum_j w_ij``) and
+
+``(B(X) X)_i = sum_j w_ij delta_ij / d_ij(X) (x_i - x_j)``
+
+(terms with ``d_ij = 0`` dropped, de Leeuw's convention).  Both ``B(X) X`` and
+the stress are O(pairs), computed in one pass (:func:`_guttman_pairs`; OpenCL
+``guttman_pairs`` in ``kernels/cl/sparse_smacof.cl``).
+
+Layout and determinism
+----------------------
+The pairs are stored by vertex (CSR): each pair ``(i, j)`` appears under
+``i`` and under ``j``; entries of a vertex keep the order of the input pair
+list.  One thread a vertex walks its own entries, so there are no atomics and
+a pass is bit-reproducible on a given device.  The per-vertex stress (half of
+the vertex's terms: each pair is seen twice) is summed by block reductions in
+a fixed order; the host adds the block sums in float64.
+
+Precision: ``X``, targets and weights are float32 on the device; the sums of a
+vertex run over its degree only (about 6 for a mesh edge set, up to
+``sqrt(n)`` more for a feature point), so the relative error of ``B(X) X`` and
+of the stress is a few float32 ulps per term (tests/test_sparse_smacof.py
+checks ``1e-5`` relative against float64 numpy on every backend).
+
+Solving ``V X+ = B(X) X``
+-------------------------
+``V`` is singular: its null space holds the indicator of every connected
+component of the pair graph (a translation of that component).  Two solvers:
+
+* host factorisation (:class:`canonforms.canon.sparse_mds.LaplacianSolver`):
+  one vertex a component pinned, the rest factored once by sparse LU, the
+  result centred per component -- equal to ``V+ B(X) X`` exactly;
+* :meth:`SparseGuttmanOperator.cg_steps` (Warp devices): Jacobi-preconditioned
+  conjugate gradient on the device, warm-started at the current ``X`` (pinned
+  vertices kept at 0), a fixed number of iterations a step, so a whole run is
+  a queue of launches with one small read-back a step (the stress).  Any
+  number of CG iterations started at ``X`` lowers the majorising quadratic
+  ``tr(Y^T V Y) - 2 tr(Y^T B(X) X)`` (CG minimises it over a growing Krylov
+  space containing the start), so the stress still never increases: an
+  inexact majorisation step.
+
+Kernels do not allocate or validate; :class:`SparseGuttmanOperator` does.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from .device import opencl_context, opencl_program, resolve_device, warp
+
+wp = warp()
+wp.set_module_options({"enable_backward": False})
+
+__all__ = ["SparseSmacofTuning", "SPARSE_SMACOF_DEFAULT", "PairCSR", "SparseGuttmanOperator"]
+
+
+@dataclass(frozen=True)
+class SparseSmacofTuning:
+    """Launch shapes of the sparse Guttman kernels (no effect on the result beyond float32 sum order).
+
+    Attributes
+    ----------
+    block_dim : int
+        Threads a block of the tiled reductions on CUDA (the Warp CPU runs
+        blocks of one thread); work-group size of the OpenCL pass (``0``: the
+        driver picks).
+    max_reduce_blocks : int
+        Most blocks a reduction (stress, CG dot products) uses; their
+        partial sums are added in a fixed order.
+    """
+
+    block_dim: int = 256
+    max_reduce_blocks: int = 256
+
+    def __post_init__(self):
+        if self.block_dim < 0 or (self.block_dim & (self.block_dim - 1)):
+            raise ValueError(f"block_dim must be 0 or a power of two, got {self.block_dim}")
+        if self.max_reduce_blocks < 1:
+            raise ValueError(f"max_reduce_blocks must be >= 1, got {self.max_reduce_blocks}")
+
+
+SPARSE_SMACOF_DEFAULT = SparseSmacofTuning()
+
+
+# ----------------------------------------------------------------------------- kernels
+
+
+@wp.kernel
+def _guttman_pairs(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
+                   delta: wp.array(dtype=wp.float32), w: wp.array(dtype=wp.float32),
+                   X: wp.array(dtype=wp.vec3), BX: wp.array(dtype=wp.vec3), stress: wp.array(dtype=wp.float32)):
+    # one thread a vertex: B(X)X_i and half the vertex's stress terms, in storage order
+    i = wp.tid()
+    xi = X[i]
+    acc = wp.vec3(0.0)
+    s = float(0.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        e = xi - X[nbr[k]]
+        d = wp.length(e)
+        r = delta[k] - d
+        s += w[k] * r * r
+        if d > 0.0:
+            acc += (w[k] * delta[k] / d) * e
+    BX[i] = acc
+    stress[i] = 0.5 * s
+
+
+@wp.kernel
+def _sum_partials(a: wp.array(dtype=wp.float32), partial: wp.array(dtype=wp.float64)):
+    # block blk sums a[blk*B + lane + t*nb*B] (fixed order), then a tree reduction in the block
+    blk, lane = wp.tid()
+    n = a.shape[0]
+    nb = partial.shape[0]
+    B = wp.block_dim()
+    s = wp.float64(0.0)
+    i = blk * B + lane
+    while i < n:
+        s += wp.float64(a[i])
+        i += nb * B
+    t = wp.tile_sum(wp.tile(s))
+    if lane == 0:
+        partial[blk] = wp.tile_extract(t, 0)
+
+
+@wp.kernel
+def _dot_partials(a: wp.array(dtype=wp.vec3), b: wp.array(dtype=wp.vec3), partial: wp.array(dtype=wp.vec3d)):
+    # column-wise dot products of two (n, 3) arrays, per block, accumulated in float64
+    blk, lane = wp.tid()
+    n = a.shape[0]
+    nb = partial.shape[0]
+    B = wp.block_dim()
+    s = wp.vec3d(0.0)
+    i = blk * B + lane
+    while i < n:
+        s += wp.vec3d(wp.cw_mul(a[i], b[i]))
+        i += nb * B
+    t = wp.tile_sum(wp.tile(s, preserve_type=True))
+    if lane == 0:
+        partial[blk] = wp.tile_extract(t, 0)
+
+
+@wp.kernel
+def _dot_finish(partial: wp.array(dtype=wp.vec3d), scal: wp.array(dtype=wp.vec3d), slot: int):
+    # one thread: the block sums in a fixed order
+    s = wp.vec3d(0.0)
+    for k in range(partial.shape[0]):
+        s += partial[k]
+    scal[slot] = s
+
+
+@wp.func
+def _lap_row(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+             wsum: float, P: wp.array(dtype=wp.vec3), i: int):
+    acc = wsum * P[i]
+    for k in range(offsets[i], offsets[i + 1]):
+        acc -= w[k] * P[nbr[k]]
+    return acc
+
+
+@wp.kernel
+def _cg_start(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+              wsum: wp.array(dtype=wp.float32), pinned: wp.array(dtype=wp.int32), rhs: wp.array(dtype=wp.vec3),
+              X: wp.array(dtype=wp.vec3), R: wp.array(dtype=wp.vec3), Z: wp.array(dtype=wp.vec3),
+              P: wp.array(dtype=wp.vec3)):
+    # R = rhs - V X, Z = R / diag(V), P = Z; pinned rows are 0 throughout
+    i = wp.tid()
+    if pinned[i] != 0:
+        R[i] = wp.vec3(0.0)
+        Z[i] = wp.vec3(0.0)
+        P[i] = wp.vec3(0.0)
+        return
+    r = rhs[i] - _lap_row(offsets, nbr, w, wsum[i], X, i)
+    z = r / wsum[i]
+    R[i] = r
+    Z[i] = z
+    P[i] = z
+
+
+@wp.kernel
+def _lap_apply(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+               wsum: wp.array(dtype=wp.float32), pinned: wp.array(dtype=wp.int32), P: wp.array(dtype=wp.vec3),
+               Q: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    if pinned[i] != 0:
+        Q[i] = wp.vec3(0.0)
+        return
+    Q[i] = _lap_row(offsets, nbr, w, wsum[i], P, i)
+
+
+@wp.func
+def _ratio(a: wp.vec3d, b: wp.vec3d):
+    # a / b column-wise, 0 where b is 0 (a converged column)
+    out = wp.vec3(0.0)
+    for c in range(3):
+        if b[c] != wp.float64(0.0):
+            out[c] = float(a[c] / b[c])
+    return out
+
+
+@wp.kernel
+def _cg_xr(scal: wp.array(dtype=wp.vec3d), s_rz: int, s_pq: int, wsum: wp.array(dtype=wp.float32),
+           pinned: wp.array(dtype=wp.int32), P: wp.array(dtype=wp.vec3), Q: wp.array(dtype=wp.vec3),
+           X: wp.array(dtype=wp.vec3), R: wp.array(dtype=wp.vec3), Z: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    if pinned[i] != 0:
+        return
+    alpha = _ratio(scal[s_rz], scal[s_pq])
+    X[i] = X[i] + wp.cw_mul(alpha, P[i])
+    r = R[i] - wp.cw_mul(alpha, Q[i])
+    R[i] = r
+    Z[i] = r / wsum[i]
+
+
+@wp.kernel
+def _cg_p(scal: wp.array(dtype=wp.vec3d), s_new: int, s_old: int, Z: wp.array(dtype=wp.vec3),
+          P: wp.array(dtype=wp.vec3)):
+    i = wp.tid()
+    beta = _ratio(scal[s_new], scal[s_old])
+    P[i] = Z[i] + wp.cw_mul(beta, P[i])
+
+
+# ----------------------------------------------------------------------------- host side
+
+
+class PairCSR:
+    """A weighted pair list stored by vertex (both directions), validated.
+
+    Parameters
+    ----------
+    pairs : (p, 2) array_like of int
+        Vertex pairs ``(i, j)``, ``i != j``; a pair may repeat (its terms add).
+    delta : (p,) array_like
+        Target distances, finite and >= 0.
+    weights : (p,) array_like
+        Weights, finite and >= 0; pairs of weight 0 are dropped.
+    n : int
+        Number of vertices.
+
+    Attributes
+    ----------
+    offsets : (n + 1,) int32
+    nbr : (2 p',) int32
+    delta, weight : (2 p',) float64
+    wsum : (n,) float64
+        Row sums of the weights (the diagonal of ``V``).
+    pairs, pair_delta, pair_weight : the kept input pairs (``p'`` of them)
+    """
+
+    def __init__(self, pairs, delta, weights, n: int):
+        P = np.asarray(pairs)
+        if P.ndim != 2 or P.shape[1] != 2:
+            raise ValueError(f"pairs must be (p, 2), got shape {P.shape}")
+        if P.dtype.kind not in "iu":
+            raise ValueError(f"pairs must be integer, got dtype {P.dtype}")
+        n = int(n)
+        if n < 1:
+            raise ValueError(f"n must be >= 1, got {n}")
+        dl = np.asarray(delta, dtype=np.float64).ravel()
+        wt = np.asarray(weights, dtype=np.float64).ravel()
+        if dl.shape != (len(P),) or wt.shape != (len(P),):
+            raise ValueError(f"delta and weights must have one value a pair ({len(P)}), got {dl.shape}, {wt.shape}")
+        if not (np.all(np.isfinite(dl)) and np.all(np.isfinite(wt))):
+            raise ValueError("delta or weights contain NaN/inf")
+        if np.any(dl < 0) or np.any(wt < 0):
+            raise ValueError("delta and weights must be >= 0")
+        P = P.astype(np.int64)
+        if len(P) and (P.min() < 0 or P.max() >= n):
+            raise ValueError(f"pair index out of range [0, {n})")
+        if np.any(P[:, 0] == P[:, 1]):
+            raise ValueError("a pair joins a vertex to itself")
+        keep = wt > 0
+        P, dl, wt = P[keep], dl[keep], wt[keep]
+        self.n = n
+        self.pairs, self.pair_delta, self.pair_weight = P, dl, wt
+        src = np.r_[P[:, 0], P[:, 1]]
+        dst = np.r_[P[:, 1], P[:, 0]]
+        order = np.argsort(src, kind="stable")
+        self.nbr = dst[order].astype(np.int32)
+        self.delta = np.r_[dl, dl][order]
+        self.weight = np.r_[wt, wt][order]
+        self.offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(np.bincount(src, minlength=n), out=self.offsets[1:])
+        self.wsum = np.bincount(src, weights=np.r_[wt, wt], minlength=n)
+
+
+@functools.lru_cache(maxsize=None)
+def _cl_kernel(index: int):
+    import pyopencl as cl
+
+    return cl.Kernel(opencl_program(index, "sparse_smacof.cl"), "guttman_pairs")
+
+
+def _check_X(X, n: int) -> np.ndarray:
+    X = np.asarray(X)
+    if X.shape != (n, 3):
+        raise ValueError(f"X must be ({n}, 3), got shape {X.shape}")
+    if X.dtype.kind not in "fiu" or X.dtype == np.bool_:
+        raise ValueError(f"X must be real, got dtype {X.dtype}")
+    if not np.all(np.isfinite(X)):
+        raise ValueError("X contains NaN/inf")
+    return np.ascontiguousarray(X, dtype=np.float32)
+
+
+class SparseGuttmanOperator:
+    """The sparse Guttman pass ``X -> (B(X) X, stress(X))`` on one device, pair list uploaded once.
+
+    Parameters
+    ----------
+    csr : PairCSR
+    device : None or str
+        ``"cpu"`` / ``"cuda[:i]"`` (Warp) or ``"opencl[:i]"``.
+    tuning : SparseSmacofTuning
+    """
+
+    def __init__(self, csr: PairCSR, *, device=None, tuning: SparseSmacofTuning = SPARSE_SMACOF_DEFAULT):
+        if not isinstance(csr, PairCSR):
+            raise TypeError(f"csr must be a PairCSR, got {type(csr).__name__}")
+        self.csr = csr
+        self.n = n = csr.n
+        self.tuning = tuning
+        self.device = dev = resolve_device(device)
+        f32 = np.float32
+        if dev.is_warp:
+            d = self._d = dev.warp_name
+            self._off = wp.array(csr.offsets, dtype=wp.int32, device=d)
+            self._nbr = wp.array(csr.nbr, dtype=wp.int32, device=d)
+            self._delta = wp.array(csr.delta.astype(f32), dtype=wp.float32, device=d)
+            self._w = wp.array(csr.weight.astype(f32), dtype=wp.float32, device=d)
+            self._X = wp.zeros(n, dtype=wp.vec3, device=d)
+            self._BX = wp.zeros(n, dtype=wp.vec3, device=d)
+            self._stress = wp.zeros(n, dtype=wp.float32, device=d)
+            gpu = not wp.get_device(d).is_cpu
+            self._B = max(1, tuning.block_dim) if gpu else 1
+            self._nb = int(min(tuning.max_reduce_blocks, max(1, -(-n // self._B))))
+            self._partial = wp.zeros(self._nb, dtype=wp.float64, device=d)
+        else:
+            import pyopencl as cl
+
+            ctx, self._queue, _ = opencl_context(dev.index)
+            mf = cl.mem_flags
+
+            def buf(a):
+                a = np.ascontiguousarray(a)
+                return cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a if a.size else np.zeros(1, a.dtype))
+
+            self._off = buf(csr.offsets)
+            self._nbr = buf(csr.nbr)
+            self._delta = buf(csr.delta.astype(f32))
+            self._w = buf(csr.weight.astype(f32))
+            self._X = cl.Buffer(ctx, mf.READ_ONLY, size=n * 12)
+            self._BX = cl.Buffer(ctx, mf.WRITE_ONLY, size=n * 12)
+            self._stress = cl.Buffer(ctx, mf.WRITE_ONLY, size=n * 4)
+        self._cg = None
+
+    # -- one pass -------------------------------------------------------------------------
+
+    def _launch_pass(self):
+        wp.launch(_guttman_pairs, dim=self.n,
+                  inputs=[self._off, self._nbr, self._delta, self._w, self._X, self._BX, self._stress],
+                  device=self._d)
+
+    def _stress_sum(self) -> float:
+        wp.launch_tiled(_sum_partials, dim=[self._nb], inputs=[self._stress, self._partial],
+                        block_dim=self._B, device=self._d)
+        return float(np.sum(self._partial.numpy()))
+
+    def apply(self, X) -> tuple[np.ndarray, float]:
+        """One pass: ``(B(X) X (n, 3) float64, stress(X) float)`` for a configuration ``X (n, 3)``."""
+        X32 = _check_X(X, self.n)
+        if self.device.is_warp:
+            self._X.assign(wp.array(X32, dtype=wp.vec3, device=self._d))
+            self._launch_pass()
+            s = self._stress_sum()
+            return self._BX.numpy().astype(np.float64), s
+        import pyopencl as cl
+
+        q = self._queue
+        cl.enqueue_copy(q, self._X, X32)
+        wg = self.tuning.block_dim or None
+        gsz = self.n if wg is None else -(-self.n // wg) * wg
+        _cl_kernel(self.device.index)(q, (gsz,), None if wg is None else (wg,), self._off, self._nbr, self._delta,
+                                      self._w, self._X, self._BX, self._stress, np.int32(self.n))
+        BX = np.empty((self.n, 3), np.float32)
+        st = np.empty(self.n, np.float32)
+        cl.enqueue_copy(q, BX, self._BX)
+        cl.enqueue_copy(q, st, self._stress)
+        q.finish()
+        return BX.astype(np.float64), float(np.sum(st, dtype=np.float64))
+
+    # -- device conjugate gradient ----------------------------------------------------------
+
+    def cg_run(self, X0, pinned, *, max_iter: int, rtol: float, cg_iters: int):
+        """SMACOF entirely on a Warp device: pass, then ``cg_iters`` Jacobi-PCG iterations a step.
+
+        Parameters
+        ----------
+        X0 : (n, 3) array_like
+            Start; rows of ``pinned`` vertices must be 0 (the caller
+            translates every pair-graph component so that its pinned vertex
+            sits at the origin) and stay 0.
+        pinned : (n,) bool
+            One vertex of every connected component of the pair graph.
+        max_iter, rtol : the stopping rule ``stress(k-1) / stress(k) - 1 < rtol``
+        cg_iters : int
+            CG iterations a SMACOF step (warm-started at the current ``X``).
+
+        Returns
+        -------
+        X : (n, 3) float64, history : list of float (stress of every configuration visited)
+        """
+        if not self.device.is_warp:
+            raise ValueError(f"the device CG solve runs on Warp devices only, got {self.device.name}")
+        if cg_iters < 1:
+            raise ValueError(f"cg_iters must be >= 1, got {cg_iters}")
+        n, d = self.n, self._d
+        X32 = _check_X(X0, n)
+        pinned = np.asarray(pinned, dtype=bool)
+        if pinned.shape != (n,):
+            raise ValueError(f"pinned must be ({n},) bool, got shape {pinned.shape}")
+        if np.any(X32[pinned] != 0):
+            raise ValueError("pinned vertices must start at the origin")
+        if np.any(self.csr.wsum[~pinned] <= 0):
+            raise ValueError("a vertex with no weighted pair must be pinned (it is its own component)")
+        wsum = wp.array(np.where(pinned, 1.0, self.csr.wsum).astype(np.float32), dtype=wp.float32, device=d)
+        pin = wp.array(pinned.astype(np.int32), dtype=wp.int32, device=d)
+        R, Z, P, Q = (wp.zeros(n, dtype=wp.vec3, device=d) for _ in range(4))
+        dpart = wp.zeros(self._nb, dtype=wp.vec3d, device=d)
+        scal = wp.zeros(2 * cg_iters + 1, dtype=wp.vec3d, device=d)
+        self._X.assign(wp.array(X32, dtype=wp.vec3, device=d))
+        g = [self._off, self._nbr, self._w]
+
+        def dot(a, b, slot):
+            wp.launch_tiled(_dot_partials, dim=[self._nb], inputs=[a, b, dpart], block_dim=self._B, device=d)
+            wp.launch(_dot_finish, dim=1, inputs=[dpart, scal, slot], device=d)
+
+        history = []
+        for it in range(max_iter + 1):
+            self._launch_pass()
+            s = self._stress_sum()
+            history.append(s)
+            if it == max_iter or s <= 0.0 or (it > 0 and history[-2] / s - 1.0 < rtol):
+                break
+            wp.launch(_cg_start, dim=n, inputs=g + [wsum, pin, self._BX, self._X, R, Z, P], device=d)
+            dot(R, Z, 0)
+            for k in range(cg_iters):
+                wp.launch(_lap_apply, dim=n, inputs=g + [wsum, pin, P, Q], device=d)
+                dot(P, Q, 2 * k + 1)
+                wp.launch(_cg_xr, dim=n, inputs=[scal, 2 * k, 2 * k + 1, wsum, pin, P, Q, self._X, R, Z], device=d)
+                if k + 1 < cg_iters:
+                    dot(R, Z, 2 * k + 2)
+                    wp.launch(_cg_p, dim=n, inputs=[scal, 2 * k + 2, 2 * k, Z, P], device=d)
+        return self._X.numpy().astype(np.float64), history
