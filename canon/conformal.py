@@ -52,9 +52,10 @@ from scipy.sparse.csgraph import connected_components as _graph_components
 
 from .mesh import as_mesh_arrays
 from .operators import cotan_laplacian, vertex_areas
-from .quality import unique_edges
 
 __all__ = [
+    "mesh_edges",
+    "spd_factor",
     "boundary_vertices",
     "angle_defect",
     "conformal_factor",
@@ -62,6 +63,35 @@ __all__ = [
     "ring_adjacency",
     "local_maxima",
 ]
+
+
+def spd_factor(A: sp.spmatrix):
+    """Sparse LU of a symmetric positive-definite matrix, in SuperLU's symmetric mode.
+
+    Minimum-degree ordering on ``A^T + A`` and diagonal pivots
+    (``diag_pivot_thresh=0``): no row interchanges, so the factor keeps the
+    symmetric fill of a Cholesky factor (about 10x faster than SuperLU's
+    default partial pivoting on mesh Laplacians).  Returns the
+    ``scipy.sparse.linalg.SuperLU`` object (``.solve(b)``).
+    """
+    return sla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                    options={"SymmetricMode": True})
+
+
+def mesh_edges(F: np.ndarray, n: int | None = None) -> np.ndarray:
+    """``(e, 2)`` sorted unique vertex pairs of the triangles ``F`` (no self-loops).
+
+    The same set and order as :func:`canonforms.canon.quality.unique_edges`
+    (lexicographic), through 1-D integer keys (``i * n + j``): a 1-D sort
+    instead of a row-wise one.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    n = int(F.max()) + 1 if n is None else int(n)
+    a = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
+    b = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    key = np.unique((lo * n + hi)[lo != hi])
+    return np.c_[key // n, key % n]
 
 
 def _faces_of(V, F):
@@ -74,12 +104,15 @@ def _faces_of(V, F):
 def boundary_vertices(F: np.ndarray, n: int) -> np.ndarray:
     """``(n,)`` bool: vertices on an edge that belongs to exactly one face."""
     F = np.asarray(F)
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    E.sort(axis=1)
-    E = E[E[:, 0] != E[:, 1]]
-    uniq, count = np.unique(E, axis=0, return_counts=True)
+    F = np.asarray(F, dtype=np.int64)
+    a = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
+    b = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    key, count = np.unique((lo * n + hi)[lo != hi], return_counts=True)
+    once = key[count == 1]
     on = np.zeros(n, dtype=bool)
-    on[uniq[count == 1].ravel()] = True
+    on[once // n] = True
+    on[once % n] = True
     return on
 
 
@@ -115,7 +148,7 @@ def angle_defect(V, F) -> np.ndarray:
 
 
 def _components(F: np.ndarray, n: int) -> tuple[int, np.ndarray]:
-    E = unique_edges(F)
+    E = mesh_edges(F, n)
     A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
     return _graph_components(A, directed=False)
 
@@ -163,7 +196,7 @@ def conformal_factor(V, F) -> np.ndarray:
     phi = np.zeros(n)
     if len(keep):
         Lr = L[keep][:, keep].tocsc()
-        phi[keep] = sla.splu(Lr, permc_spec="MMD_AT_PLUS_A").solve(rhs[keep])
+        phi[keep] = spd_factor(Lr).solve(rhs[keep])
     # zero area-weighted mean on every component
     mean = np.bincount(lab, weights=area * phi, minlength=n_comp) / safe_area
     phi -= mean[lab]
@@ -191,7 +224,7 @@ def ring_adjacency(F, n: int, rings: int = 2) -> sp.csr_matrix:
     """Boolean ``(n, n)`` CSR: ``j`` within ``rings`` edges of ``i`` (``i`` itself excluded)."""
     if rings < 1:
         raise ValueError(f"rings must be >= 1, got {rings}")
-    E = unique_edges(np.asarray(F))
+    E = mesh_edges(F, n)
     A1 = sp.coo_matrix((np.ones(2 * len(E), dtype=np.int32), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
                        shape=(n, n)).tocsr()
     R = A1 + sp.identity(n, dtype=np.int32, format="csr")

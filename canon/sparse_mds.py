@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import connected_components as _graph_components
 
+from .conformal import spd_factor
 from ..kernels.sparse_smacof import SPARSE_SMACOF_DEFAULT, PairCSR, SparseGuttmanOperator, SparseSmacofTuning
 
 __all__ = ["LaplacianSolver", "SparseSmacofResult", "sparse_smacof", "sparse_guttman_step", "weight_laplacian"]
@@ -53,7 +53,7 @@ class LaplacianSolver:
     One vertex of every connected component of the pair graph is pinned
     (its row and column removed: the reduced matrix is positive definite),
     the reduced ``V`` is factored once by ``scipy.sparse.linalg.splu``
-    (symmetric minimum-degree ordering), and each solution is shifted to
+    (symmetric mode: minimum-degree ordering, diagonal pivots; :func:`canonforms.canon.conformal.spd_factor`), and each solution is shifted to
     zero mean on each component.  Because ``B``'s columns sum to zero on
     each component (true of ``B(X) X``), that is exactly ``V+ B``.
 
@@ -75,7 +75,7 @@ class LaplacianSolver:
         self._lu = None
         if len(self._keep):
             Vr = V[self._keep][:, self._keep].tocsc()
-            self._lu = sla.splu(Vr, permc_spec="MMD_AT_PLUS_A")
+            self._lu = spd_factor(Vr)
 
     def center(self, Y: np.ndarray) -> np.ndarray:
         """``Y`` shifted to zero mean on every component (in place, returned)."""

@@ -45,10 +45,9 @@ from __future__ import annotations
 import numpy as np
 
 from ...kernels.sparse_smacof import SPARSE_SMACOF_DEFAULT
-from ..conformal import conformal_factor, local_maxima, normalise_factor
+from ..conformal import conformal_factor, local_maxima, mesh_edges, normalise_factor
 from ..mesh import Mesh
 from ..meshops import connected_components
-from ..quality import unique_edges
 from ..registry import register
 from ..sparse_mds import SOLVERS, sparse_smacof
 
@@ -113,7 +112,7 @@ def euclidean_pairs(V, F, features, phi_normalised, *, beta: float, normalised: 
     pairs : (p, 2) int64, delta : (p,) float64, weights : (p,) float64
         Edges first, then the feature pairs ``a < b`` (in feature order).
     """
-    E = unique_edges(F)
+    E = mesh_edges(F, len(V))
     le = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     floor = _EDGE_CLAMP * max(float(le.mean()) if len(le) else 0.0, np.finfo(float).tiny)
     we = beta / np.maximum(le, floor) ** 2

@@ -1,0 +1,143 @@
+"""Angle-defect curvature, the conformal factor and 2-ring maxima (canonforms.canon.conformal)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from canonforms.canon.conformal import (
+    angle_defect,
+    boundary_vertices,
+    conformal_factor,
+    local_maxima,
+    mesh_edges,
+    normalise_factor,
+)
+from canonforms.canon.meshops import icosphere
+from canonforms.canon.operators import cotan_laplacian, vertex_areas
+from canonforms.canon.quality import unique_edges
+
+TIPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
+
+
+def star(subdivisions=3, height=1.5):
+    """A sphere with six smooth spikes along the axes (a star-shaped surface)."""
+    V, F = icosphere(subdivisions)
+    d = V / np.linalg.norm(V, axis=1, keepdims=True)
+    r = 1.0 + height * np.max(np.clip(d @ TIPS.T, 0, 1) ** 8, axis=1)
+    return d * r[:, None], F
+
+
+def test_single_triangle_by_hand():
+    # right isosceles triangle: every vertex is on the boundary, K = pi - angle
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]])
+    F = np.array([[0, 1, 2]])
+    K = angle_defect(V, F)
+    np.testing.assert_allclose(K, [np.pi - np.pi / 2, np.pi - np.pi / 4, np.pi - np.pi / 4], atol=1e-14)
+    assert boundary_vertices(F, 3).all()
+
+
+def test_flat_disc_has_zero_curvature():
+    # a fan of 6 equilateral triangles: the centre is interior (2 pi - 6 * pi/3 = 0), the rim
+    # vertices are boundary with pi - 2 * pi/3 = pi/3 (the turning of the hexagon's boundary)
+    ang = np.arange(6) * np.pi / 3
+    V = np.r_[[[0, 0, 0]], np.c_[np.cos(ang), np.sin(ang), np.zeros(6)]]
+    F = np.array([[0, 1 + k, 1 + (k + 1) % 6] for k in range(6)])
+    K = angle_defect(V, F)
+    assert abs(K[0]) < 1e-14
+    np.testing.assert_allclose(K[1:], np.pi / 3, atol=1e-14)
+    assert not boundary_vertices(F, 7)[0] and boundary_vertices(F, 7)[1:].all()
+    # Gauss-Bonnet with the boundary turning: 2 pi chi (disc: chi = 1)
+    assert abs(K.sum() - 2 * np.pi) < 1e-12
+
+
+@pytest.mark.parametrize("mesh", ["sphere", "star", "ellipsoid"])
+def test_closed_genus0_total_curvature_is_4pi(mesh):
+    V, F = icosphere(3) if mesh != "star" else star()
+    if mesh == "ellipsoid":
+        V = V * np.array([2.0, 1.0, 0.4])
+    K = angle_defect(V, F)
+    assert not boundary_vertices(F, len(V)).any()
+    assert abs(K.sum() - 4 * np.pi) < 1e-10
+
+
+def test_conformal_factor_constant_on_sphere_not_on_star():
+    V, F = icosphere(3)
+    phi = conformal_factor(V, F)
+    Vs, Fs = star()
+    phis = conformal_factor(Vs, Fs)
+    # a round sphere has uniform curvature: phi is constant up to the discretisation
+    assert np.ptp(phi) < 2e-3
+    assert np.ptp(phis) > 100 * np.ptp(phi)
+    # zero area-weighted mean
+    assert abs(np.dot(vertex_areas(V, F), phi)) < 1e-12
+
+
+def test_conformal_factor_solves_the_poisson_equation():
+    V, F = star(2)
+    phi = conformal_factor(V, F)
+    K = angle_defect(V, F)
+    A = vertex_areas(V, F)
+    KT = K.sum() * A / A.sum()
+    L = cotan_laplacian(V, F)
+    np.testing.assert_allclose(L @ phi, K - KT, atol=1e-10)
+
+
+def test_conformal_factor_per_component():
+    V, F = icosphere(2)
+    Vs, Fs = star(2)
+    V2 = np.r_[V, Vs + 5.0]
+    F2 = np.r_[F, Fs + len(V)]
+    phi = conformal_factor(V2, F2)
+    np.testing.assert_allclose(phi[: len(V)], conformal_factor(V, F), atol=1e-10)
+    np.testing.assert_allclose(phi[len(V):], conformal_factor(Vs, Fs), atol=1e-10)
+
+
+def test_feature_points_on_the_star_tips():
+    V, F = star()
+    phi = conformal_factor(V, F)
+    mx = local_maxima(phi, F, rings=2)
+    top = V[mx[:6]]
+    dirs = top / np.linalg.norm(top, axis=1, keepdims=True)
+    # each of the six strongest maxima sits on a different tip, at its apex
+    hit = np.argmax(dirs @ TIPS.T, axis=1)
+    assert sorted(hit) == list(range(6))
+    assert np.all(np.max(dirs @ TIPS.T, axis=1) > np.cos(0.05))
+    # and they are the six largest values of phi overall
+    np.testing.assert_array_equal(np.sort(mx[:6]), np.sort(np.argsort(-phi)[:6]))
+
+
+def test_local_maxima_ties_and_rings():
+    # a triangle strip (faces k, k+1, k+2): vertex k's 1-ring is k-2 .. k+2
+    V = np.c_[np.arange(8), np.arange(8) % 2, np.zeros(8)].astype(float)
+    F = np.array([[k, k + 1, k + 2] for k in range(6)])
+    vals = np.array([0, 1, 5, 1, 0, 1, 2, 0.0])
+    mx = local_maxima(vals, F, rings=1)
+    assert list(mx) == [2, 6]
+    # vertex 2 is two edges from 6 (through 4): 6 is a 1-ring maximum only
+    assert list(local_maxima(vals, F, rings=2)) == [2]
+    assert list(local_maxima(np.ones(8), F, rings=2)) == [0]  # a plateau gives one maximum (lowest index)
+    with pytest.raises(ValueError, match="NaN"):
+        local_maxima(np.r_[np.nan, np.ones(7)], F)
+
+
+def test_normalise_factor():
+    np.testing.assert_allclose(normalise_factor([2.0, 4.0, 3.0]), [0, 1, 0.5])
+    np.testing.assert_array_equal(normalise_factor([3.0, 3.0]), [0, 0])
+    with pytest.raises(ValueError):
+        normalise_factor([])
+
+
+def test_mesh_edges_match_unique_edges():
+    V, F = star(2)
+    np.testing.assert_array_equal(mesh_edges(F, len(V)), unique_edges(F))
+
+
+def test_bad_input():
+    V, F = icosphere(1)
+    with pytest.raises(ValueError, match="NaN"):
+        conformal_factor(np.where(np.arange(len(V))[:, None] == 3, np.nan, V), F)
+    with pytest.raises(ValueError, match="no faces"):
+        angle_defect(V, np.zeros((0, 3), int))
+    with pytest.raises(ValueError, match="zero area"):
+        conformal_factor(np.zeros_like(V), F)
