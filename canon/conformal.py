@@ -153,13 +153,15 @@ def _components(F: np.ndarray, n: int) -> tuple[int, np.ndarray]:
     return _graph_components(A, directed=False)
 
 
-def conformal_factor(V, F) -> np.ndarray:
+def conformal_factor(V, F, *, K=None) -> np.ndarray:
     """The conformal factor ``phi (n,)`` of Ben-Chen & Gotsman (2008); see the module docstring.
 
     Parameters
     ----------
     V : (n, 3) array_like
     F : (m, 3) array_like of int
+    K : (n,) array_like, optional
+        The angle defect of ``(V, F)`` if already computed (:func:`angle_defect`).
 
     Returns
     -------
@@ -176,7 +178,12 @@ def conformal_factor(V, F) -> np.ndarray:
     """
     V, F = _faces_of(V, F)
     n = len(V)
-    K = angle_defect(V, F)
+    if K is None:
+        K = angle_defect(V, F)
+    else:
+        K = np.asarray(K, dtype=np.float64)
+        if K.shape != (n,) or not np.all(np.isfinite(K)):
+            raise ValueError(f"K must be ({n},) finite, got shape {K.shape}")
     area = vertex_areas(V, F)
     n_comp, lab = _components(F, n)
     used = np.bincount(F.ravel(), minlength=n) > 0
@@ -263,15 +270,21 @@ def local_maxima(values, F, *, rings: int = 2) -> np.ndarray:
     if not np.all(np.isfinite(v)):
         raise ValueError("values contain NaN/inf")
     n = len(v)
-    R = ring_adjacency(F, n, rings)
-    # rank: larger value -> larger rank; equal values -> the lower index ranks higher
+    if rings < 1:
+        raise ValueError(f"rings must be >= 1, got {rings}")
+    # rank: larger value -> larger rank; equal values -> the lower index ranks higher (ranks are distinct)
     order = np.lexsort((-np.arange(n), v))
     rank = np.empty(n, dtype=np.int64)
     rank[order] = np.arange(n)
-    deg = np.diff(R.indptr)
-    has = deg > 0
-    best = np.full(n, -1, dtype=np.int64)
-    starts = R.indptr[:-1][has]
-    best[has] = np.maximum.reduceat(rank[R.indices], starts)
-    idx = np.flatnonzero(has & (rank > best))
+    # the closed r-ring maximum of the ranks by r max-passes over the closed 1-ring (no r-ring matrix):
+    # i is a strict maximum of its r-ring iff its rank is the closed r-ring maximum
+    A1 = ring_adjacency(F, n, 1)
+    has = np.diff(A1.indptr) > 0
+    starts = A1.indptr[:-1][has]
+    best = rank.copy()
+    for _ in range(rings):
+        nb = best.copy()
+        nb[has] = np.maximum(best[has], np.maximum.reduceat(best[A1.indices], starts))
+        best = nb
+    idx = np.flatnonzero(has & (rank == best))
     return idx[np.argsort(-rank[idx], kind="stable")]

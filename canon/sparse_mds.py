@@ -14,7 +14,10 @@ weight Laplacian.  ``B(X) X`` and the stress come from one O(pairs) device pass
 * ``solver="cg"`` (Warp devices): a Jacobi-preconditioned conjugate gradient
   on the device, ``cg_iters`` iterations a step warm-started at the current
   configuration (an inexact majorisation step: the stress still never
-  increases, see the kernel module).
+  increases, see the kernel module);
+* ``solver="auto"`` (default): ``"cg"`` on CUDA devices (the whole run stays
+  on the GPU, one small read-back a step), ``"factor"`` on host devices (the
+  exact step; the Warp CPU runs the CG kernels on one thread).
 
 Stopping rule (Pickup et al.; TOSCA): stop when ``stress(k-1) / stress(k) - 1 <
 rtol`` or after ``max_iter`` steps, or when the stress is exactly 0.  The
@@ -36,7 +39,7 @@ from ..kernels.sparse_smacof import SPARSE_SMACOF_DEFAULT, PairCSR, SparseGuttma
 
 __all__ = ["LaplacianSolver", "SparseSmacofResult", "sparse_smacof", "sparse_guttman_step", "weight_laplacian"]
 
-SOLVERS = ("factor", "cg")
+SOLVERS = ("auto", "factor", "cg")
 
 
 def weight_laplacian(csr: PairCSR) -> sp.csr_matrix:
@@ -104,6 +107,7 @@ class SparseSmacofResult:
     n_iter : int, Guttman steps taken
     stress1 : float, Kruskal's normalised Stress-1 ``sqrt(stress / sum w d_ij(X)^2)``
     timings : dict, seconds spent in ``setup`` (CSR, upload, factorisation) and ``iterations``
+    solver : str, the solver used (``"auto"`` resolved)
     """
 
     X: np.ndarray
@@ -112,6 +116,7 @@ class SparseSmacofResult:
     n_iter: int
     stress1: float
     timings: dict = field(default_factory=dict)
+    solver: str = "factor"
 
 
 def _check_start(X0, n):
@@ -154,7 +159,7 @@ def sparse_guttman_step(pairs, delta, weights, X, *, device=None, tuning: Sparse
     return LaplacianSolver(csr).solve(BX), s
 
 
-def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float = 1e-3, solver: str = "factor",
+def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float = 1e-3, solver: str = "auto",
                   cg_iters: int = 10, device=None, tuning: SparseSmacofTuning = SPARSE_SMACOF_DEFAULT
                   ) -> SparseSmacofResult:
     """Sparse-weight SMACOF from ``X0`` (see the module docstring).
@@ -173,8 +178,9 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
         Most Guttman steps (Pickup: 100).
     rtol : float
         Relative stress decrease below which the run stops (Pickup: 1e-3).
-    solver : {"factor", "cg"}
-        Host sparse LU (every device) or device conjugate gradient (Warp devices).
+    solver : {"auto", "factor", "cg"}
+        Host sparse LU (every device), device conjugate gradient (Warp
+        devices), or ``"auto"``: CG on CUDA, the LU elsewhere.
     cg_iters : int
         CG iterations a step (``solver="cg"`` only).
     device : None or str
@@ -198,6 +204,8 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
     n = len(X)
     csr = PairCSR(pairs, delta, weights, n)
     op = SparseGuttmanOperator(csr, device=device, tuning=tuning)
+    if solver == "auto":
+        solver = "cg" if op.device.is_warp and not op.device.is_cpu else "factor"
     lin = LaplacianSolver(csr) if solver == "factor" else None
     t1 = time.perf_counter()
     if solver == "cg":
@@ -224,4 +232,4 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
             X = lin.center(X)
     t2 = time.perf_counter()
     return SparseSmacofResult(X, history[-1], history, len(history) - 1, _stress1(csr, X, history[-1]),
-                              {"setup": t1 - t0, "iterations": t2 - t1})
+                              {"setup": t1 - t0, "iterations": t2 - t1}, solver)

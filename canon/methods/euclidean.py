@@ -42,10 +42,12 @@ Choices where the paper leaves a gap (documented, deterministic):
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from ...kernels.sparse_smacof import SPARSE_SMACOF_DEFAULT
-from ..conformal import conformal_factor, local_maxima, mesh_edges, normalise_factor
+from ..conformal import angle_defect, conformal_factor, local_maxima, mesh_edges, normalise_factor
 from ..mesh import Mesh
 from ..meshops import connected_components
 from ..registry import register
@@ -131,20 +133,31 @@ def euclidean_pairs(V, F, features, phi_normalised, *, beta: float, normalised: 
 
 
 def _component_form(V, F, *, beta, normalised, seed, max_iter, rtol, solver, device, tuning, stats):
-    idx, phi = feature_points(V, F, pad=not normalised, seed=seed)
+    t0 = time.perf_counter()
+    K = angle_defect(V, F)
+    t1 = time.perf_counter()
+    phi = conformal_factor(V, F, K=K)
+    t2 = time.perf_counter()
+    idx, _ = feature_points(V, F, pad=not normalised, seed=seed, phi=phi)
     pairs, delta, w = euclidean_pairs(V, F, idx, normalise_factor(phi), beta=beta, normalised=normalised)
+    t3 = time.perf_counter()
     res = sparse_smacof(pairs, delta, w, V, max_iter=max_iter, rtol=rtol, solver=solver, device=device, tuning=tuning)
-    stats.append({"n": len(V), "features": len(idx), "n_iter": res.n_iter, "stress": res.stress})
+    stats.append({"n": len(V), "features": len(idx), "pairs": len(pairs), "n_iter": res.n_iter,
+                  "stress": res.stress, "solver": res.solver,
+                  "seconds": {"curvature": t1 - t0, "conformal_factor": t2 - t1, "features": t3 - t2,
+                              "smacof_setup": res.timings["setup"], "iterations": res.timings["iterations"]}})
     return res.X
 
 
 def euclidean_embedding(mesh: Mesh, *, beta: float, normalised: bool, seed: int = 0, max_iter: int = 100,
-                        rtol: float = 1e-3, solver: str = "factor", device=None, tuning=SPARSE_SMACOF_DEFAULT,
+                        rtol: float = 1e-3, solver: str = "auto", device=None, tuning=SPARSE_SMACOF_DEFAULT,
                         stats: list | None = None) -> np.ndarray:
     """The Euclidean canonical form's vertices ``(n, 3)`` (both variants; module docstring).
 
     ``stats``, if a list, receives one dict a component (vertices, feature
-    points, Guttman steps, final stress).
+    points, pairs, Guttman steps, final stress, solver, and the seconds of
+    each stage: curvature, conformal factor, features, SMACOF setup,
+    iterations).
     """
     if not (np.isfinite(beta) and beta > 0):
         raise ValueError(f"beta must be a positive finite number, got {beta}")
@@ -188,7 +201,7 @@ _APPROX = ("beta is not given in the paper: tuned on the built-in data set (docs
 
 @register("euclidean_random", label="Euclidean (random)", approximation=_APPROX)
 def euclidean_random(mesh: Mesh, *, beta: float = BETA_RANDOM, seed: int = 0, max_iter: int = 100,
-                     rtol: float = 1e-3, solver: str = "factor", device=None):
+                     rtol: float = 1e-3, solver: str = "auto", device=None):
     """Euclidean canonical form, random padding (Pickup et al. 2015; module docstring).
 
     Parameters
@@ -198,8 +211,9 @@ def euclidean_random(mesh: Mesh, *, beta: float = BETA_RANDOM, seed: int = 0, ma
     seed : int
         Seed of the random feature-point padding.
     max_iter, rtol : SMACOF stopping rule (Pickup: 100 steps, ``stress(k-1)/stress(k) - 1 < 1e-3``).
-    solver : {"factor", "cg"}
-        Host sparse LU or device conjugate gradient (Warp devices).
+    solver : {"auto", "factor", "cg"}
+        Host sparse LU, device conjugate gradient (Warp devices), or
+        ``"auto"``: CG on CUDA, the LU elsewhere (:func:`~canonforms.canon.sparse_mds.sparse_smacof`).
     device : None or str
     """
     return euclidean_embedding(mesh, beta=beta, normalised=False, seed=seed, max_iter=max_iter, rtol=rtol,
@@ -208,7 +222,7 @@ def euclidean_random(mesh: Mesh, *, beta: float = BETA_RANDOM, seed: int = 0, ma
 
 @register("euclidean_normalised", label="Euclidean (normalised)", approximation=_APPROX)
 def euclidean_normalised(mesh: Mesh, *, beta: float = BETA_NORMALISED, max_iter: int = 100, rtol: float = 1e-3,
-                         solver: str = "factor", device=None):
+                         solver: str = "auto", device=None):
     """Euclidean canonical form, normalised weights (Pickup et al. 2015; module docstring).
 
     Parameters
@@ -216,8 +230,9 @@ def euclidean_normalised(mesh: Mesh, *, beta: float = BETA_NORMALISED, max_iter:
     beta : float
         Edge-weight factor (``w_e = beta / (l_e^2 * n_edges)``).
     max_iter, rtol : SMACOF stopping rule (Pickup: 100 steps, ``stress(k-1)/stress(k) - 1 < 1e-3``).
-    solver : {"factor", "cg"}
-        Host sparse LU or device conjugate gradient (Warp devices).
+    solver : {"auto", "factor", "cg"}
+        Host sparse LU, device conjugate gradient (Warp devices), or
+        ``"auto"``: CG on CUDA, the LU elsewhere (:func:`~canonforms.canon.sparse_mds.sparse_smacof`).
     device : None or str
     """
     return euclidean_embedding(mesh, beta=beta, normalised=True, max_iter=max_iter, rtol=rtol, solver=solver,
