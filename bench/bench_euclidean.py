@@ -11,8 +11,9 @@
    about 5k, 10k, 15k and 50k vertices: a six-spiked star (an icosphere with
    smooth spikes along the axes, simplified to the size), per stage
    (curvature, conformal factor, features, SMACOF setup, iterations), for the
-   solvers ``factor`` (host sparse LU) and ``cg`` (device conjugate gradient,
-   Warp devices).  Warm-up outside timing, median of ``--repeats``.
+   solvers ``factor`` (host sparse LU), ``cg`` (device conjugate gradient,
+   Warp devices) and on CUDA ``cg_graph`` (the same CG replayed as a CUDA
+   graph, ``SparseSmacofTuning(cuda_graph=True)``).  Warm-up outside timing, median of ``--repeats``.
 3. Peers on the same pair list and the same start: (a) the same algorithm
    with every operation in scipy.sparse on the host (B(X) built as a sparse
    matrix each step, the same LU), all sizes; (b) a dense-weight numpy SMACOF
@@ -46,7 +47,7 @@ from canonforms.canon.meshops import icosphere
 from canonforms.canon.methods.euclidean import BETA_NORMALISED, BETA_RANDOM, euclidean_embedding
 from canonforms.canon.sparse_mds import LaplacianSolver, sparse_guttman_step, weight_laplacian
 from canonforms.kernels import resolve_device
-from canonforms.kernels.sparse_smacof import PairCSR
+from canonforms.kernels.sparse_smacof import PairCSR, SparseSmacofTuning
 
 TIPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
 
@@ -162,7 +163,9 @@ def main():
     args = ap.parse_args()
     dev = resolve_device(args.device)
     repeats = 1 if args.quick else args.repeats
-    solvers = args.solvers.split(",") if args.solvers else (["factor", "cg"] if dev.is_warp else ["factor"])
+    gpu = dev.is_warp and not dev.is_cpu
+    default = ["factor", "cg", "cg_graph"] if gpu else (["factor", "cg"] if dev.is_warp else ["factor"])
+    solvers = args.solvers.split(",") if args.solvers else default
     sizes = [int(s) for s in args.sizes.split(",")]
     t_start = time.perf_counter()
     info = {"device": dev.name, "cpu": cpu_model(), "python": sys.version.split()[0],
@@ -178,19 +181,25 @@ def main():
     if not err < 1e-4:
         raise SystemExit("correctness check failed: the sparse step differs from the dense numpy step")
     rows = []
+    warm = set()
     for n in tqdm(sizes, desc="sizes"):
         mesh = star_mesh(n)
         for method, normalised, beta in (("euclidean_random", False, BETA_RANDOM),
                                          ("euclidean_normalised", True, BETA_NORMALISED)):
             for solver in solvers:
-                if solver == "cg" and not dev.is_warp:
+                if solver.startswith("cg") and not dev.is_warp:
                     continue
-                euclidean_embedding(mesh, beta=beta, normalised=normalised, solver=solver, device=dev)  # warm-up
+                kw = {"solver": "cg" if solver.startswith("cg") else solver,
+                      "tuning": SparseSmacofTuning(cuda_graph=solver == "cg_graph")}
+                if not args.quick or (method, solver) not in warm:
+                    # warm-up (kernel builds, allocator); --quick: once per method and solver
+                    euclidean_embedding(mesh, beta=beta, normalised=normalised, device=dev, **kw)
+                    warm.add((method, solver))
                 runs = []
                 for _ in range(repeats):
                     st = []
                     t0 = time.perf_counter()
-                    euclidean_embedding(mesh, beta=beta, normalised=normalised, solver=solver, device=dev, stats=st)
+                    euclidean_embedding(mesh, beta=beta, normalised=normalised, device=dev, stats=st, **kw)
                     runs.append((time.perf_counter() - t0, st[0]))
                 runs.sort(key=lambda r: r[0])
                 total, st = runs[len(runs) // 2]

@@ -75,10 +75,17 @@ class SparseSmacofTuning:
     max_reduce_blocks : int
         Most blocks a reduction (stress, CG dot products) uses; their
         partial sums are added in a fixed order.
+    cuda_graph : bool
+        On CUDA, record the ``cg_iters`` CG iterations of a step once as a
+        CUDA graph (``wp.ScopedCapture``) and replay it every step: one
+        graph launch instead of about ``7 * cg_iters`` kernel launches.
+        The same kernels on the same buffers: the result is unchanged.
+        Ignored on the CPU.
     """
 
     block_dim: int = 256
     max_reduce_blocks: int = 256
+    cuda_graph: bool = False
 
     def __post_init__(self):
         if self.block_dim < 0 or (self.block_dim & (self.block_dim - 1)):
@@ -441,13 +448,7 @@ class SparseGuttmanOperator:
             wp.launch_tiled(_dot_partials, dim=[self._nb], inputs=[a, b, dpart], block_dim=self._B, device=d)
             wp.launch(_dot_finish, dim=1, inputs=[dpart, scal, slot], device=d)
 
-        history = []
-        for it in range(max_iter + 1):
-            self._launch_pass()
-            s = self._stress_sum()
-            history.append(s)
-            if it == max_iter or s <= 0.0 or (it > 0 and history[-2] / s - 1.0 < rtol):
-                break
+        def cg_step():
             wp.launch(_cg_start, dim=n, inputs=g + [wsum, pin, self._BX, self._X, R, Z, P], device=d)
             dot(R, Z, 0)
             for k in range(cg_iters):
@@ -457,4 +458,21 @@ class SparseGuttmanOperator:
                 if k + 1 < cg_iters:
                     dot(R, Z, 2 * k + 2)
                     wp.launch(_cg_p, dim=n, inputs=[scal, 2 * k + 2, 2 * k, Z, P], device=d)
+
+        graph = None
+        history = []
+        for it in range(max_iter + 1):
+            self._launch_pass()
+            s = self._stress_sum()
+            history.append(s)
+            if it == max_iter or s <= 0.0 or (it > 0 and history[-2] / s - 1.0 < rtol):
+                break
+            if self.tuning.cuda_graph and not wp.get_device(d).is_cpu:
+                if graph is None:
+                    with wp.ScopedCapture(device=d) as cap:
+                        cg_step()
+                    graph = cap.graph
+                wp.capture_launch(graph)
+            else:
+                cg_step()
         return self._X.numpy().astype(np.float64), history

@@ -10,6 +10,10 @@ from canonforms.canon.meshops import icosphere
 from canonforms.canon.methods.euclidean import euclidean_embedding, euclidean_pairs, feature_points
 from canonforms.canon.quality import edge_length_distortion, pose_residual
 from canonforms.retrieval.synthetic import generate_model
+from conftest import BACKENDS
+
+#: the first backend present (the Warp CPU here; CUDA where the GPU box's Warp has no CPU compiler)
+DEV = BACKENDS[0]
 
 ROWS = ["euclidean_random", "euclidean_normalised"]
 #: mean relative edge-length error stated for the default beta on the built-in meshes
@@ -32,8 +36,8 @@ def poses():
 @pytest.mark.parametrize("method", ROWS)
 def test_form_keeps_edges_and_reduces_pose_residual(method, poses):
     a, b = poses
-    fa = canonical_form(a, method)
-    fb = canonical_form(b, method)
+    fa = canonical_form(a, method, device=DEV)
+    fb = canonical_form(b, method, device=DEV)
     for m, f in ((a, fa), (b, fb)):
         assert np.array_equal(f.faces, m.faces)
         assert np.all(np.isfinite(f.vertices))
@@ -46,7 +50,7 @@ def test_form_keeps_edges_and_reduces_pose_residual(method, poses):
 def test_finite_form_on_dataset_sample(variant):
     m = generate_model("quadruped", 1, 2, n_vertices=1200, variant=variant)
     for method in ROWS:
-        f = canonical_form(m, method)
+        f = canonical_form(m, method, device=DEV)
         assert np.array_equal(f.faces, m.faces)
         assert np.all(np.isfinite(f.vertices))
 
@@ -56,7 +60,7 @@ def test_disconnected_components_are_placed_apart():
     Vs = V * np.array([1.5, 0.6, 0.6])
     mesh = Mesh(np.r_[V, Vs + 0.5], np.r_[F, F + len(V)])  # overlapping in the input
     st = []
-    X = euclidean_embedding(mesh, beta=1.0, normalised=False, stats=st)
+    X = euclidean_embedding(mesh, beta=1.0, normalised=False, device=DEV, stats=st)
     assert len(st) == 2 and all(s["n"] == len(V) for s in st)
     A, B = X[: len(V)], X[len(V):]
     # disjoint along x
@@ -73,7 +77,7 @@ def test_few_feature_points_still_give_a_form():
     V = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1.0]])
     F = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
     for method in ROWS:
-        f = canonical_form(Mesh(V, F), method)
+        f = canonical_form(Mesh(V, F), method, device=DEV)
         assert np.all(np.isfinite(f.vertices))
         assert edge_length_distortion(Mesh(V, F), f)["mean"] < 0.5
     # a round sphere has (almost) no dominant maxima; with a single feature point there is no
@@ -83,7 +87,7 @@ def test_few_feature_points_still_give_a_form():
     pairs, delta, w = euclidean_pairs(Vs, Fs, idx, np.ones(len(Vs)), beta=1.0, normalised=True)
     assert len(pairs) == len(Fs) * 3 // 2
     st = []
-    X = euclidean_embedding(Mesh(Vs * 3.0, Fs), beta=1.0, normalised=False, stats=st)
+    X = euclidean_embedding(Mesh(Vs * 3.0, Fs), beta=1.0, normalised=False, device=DEV, stats=st)
     assert st[0]["features"] == round(np.sqrt(len(Vs)))
 
 

@@ -113,6 +113,11 @@ def test_device_cg_majorises(device, rng):
     assert np.all(np.diff(h) <= 1e-6 * h[0]), np.diff(h).max()
     exact = sparse_smacof(P, delta, w, X, max_iter=40, rtol=0.0, device=device)
     assert res.stress <= 1.05 * exact.stress
+    # replaying the CG iterations as a CUDA graph (ignored on the CPU) runs the same kernels: same result
+    gr = sparse_smacof(P, delta, w, X, max_iter=40, rtol=0.0, solver="cg", cg_iters=5, device=device,
+                       tuning=SparseSmacofTuning(cuda_graph=True))
+    np.testing.assert_array_equal(gr.X, res.X)
+    assert gr.history == res.history
     # one CG step with many iterations is the exact Guttman step
     one = sparse_smacof(P, delta, w, X, max_iter=1, rtol=0.0, solver="cg", cg_iters=300, device=device)
     Xr, _, _ = dense_reference(P, delta, w, X)
