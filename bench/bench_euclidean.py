@@ -198,12 +198,12 @@ def main():
                 runs = []
                 for _ in range(repeats):
                     st = []
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     euclidean_embedding(mesh, beta=beta, normalised=normalised, device=dev, stats=st, **kw)
-                    runs.append((time.perf_counter() - t0, st[0]))
+                    runs.append((time.perf_counter() - t0, time.process_time() - c0, st[0]))
                 runs.sort(key=lambda r: r[0])
-                total, st = runs[len(runs) // 2]
-                row = {"n": mesh.n_vertices, "method": method, "solver": solver, "seconds": total,
+                total, cpu_s, st = runs[len(runs) // 2]
+                row = {"n": mesh.n_vertices, "method": method, "solver": solver, "seconds": total, "cpu_seconds": cpu_s,
                        "n_iter": st["n_iter"], "features": st["features"], "pairs": st["pairs"],
                        "stages": st["seconds"], "stress": st["stress"]}
                 rows.append(row)
@@ -239,14 +239,17 @@ def main():
              f"{info['date']}; CPU {info['cpu']}" + (f"; GPU {info['gpu']}" if "gpu" in info else "")
              + f"; load average at start {info['load_average'][0]:.1f}", "",
              f"`{info['command']}`; correctness rel err {err:.1e}; median of {repeats}", "",
-             "| n | method | solver | total s | steps | s/step | curvature | conformal | features | setup | iterations |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "Times are wall-clock seconds; `cpu s` is the process CPU time of the same run (on a shared,"
+             " loaded host it is closer to what an idle machine's wall clock would show).", "",
+             "| n | method | solver | total s | cpu s | steps | s/step | curvature | conformal | features | setup | iterations |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         s = r["stages"]
         f = lambda k: f"{s[k]:.3f}" if k in s else "-"  # noqa: E731
         per = (s["iterations"] / r["n_iter"]) if r.get("n_iter") else s.get("per_step")
         lines.append(f"| {r['n']} | {r['method']} | {r['solver']} | "
-                     f"{'-' if r['seconds'] is None else format(r['seconds'], '.3f')} | {r['n_iter'] or '-'} | "
+                     f"{'-' if r['seconds'] is None else format(r['seconds'], '.3f')} | "
+                     f"{format(r['cpu_seconds'], '.3f') if r.get('cpu_seconds') is not None else '-'} | {r['n_iter'] or '-'} | "
                      f"{'-' if per is None else format(per, '.4f')} | {f('curvature')} | {f('conformal_factor')} | "
                      f"{f('features')} | {f('smacof_setup')} | {f('iterations')} |")
     (out / f"{stem}.md").write_text("\n".join(lines) + "\n")

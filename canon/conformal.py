@@ -66,15 +66,17 @@ __all__ = [
 
 
 def spd_factor(A: sp.spmatrix):
-    """Sparse LU of a symmetric positive-definite matrix, in SuperLU's symmetric mode.
+    """Sparse LU of a symmetric positive-definite matrix (SuperLU, diagonal pivots).
 
-    Minimum-degree ordering on ``A^T + A`` and diagonal pivots
-    (``diag_pivot_thresh=0``): no row interchanges, so the factor keeps the
-    symmetric fill of a Cholesky factor (about 10x faster than SuperLU's
-    default partial pivoting on mesh Laplacians).  Returns the
+    Column approximate-minimum-degree ordering (COLAMD) and diagonal pivots
+    (``diag_pivot_thresh=0``, symmetric mode): a positive-definite matrix
+    needs no row interchanges.  On mesh Laplacians COLAMD's factor is
+    larger than minimum degree on ``A^T + A`` but is built about 3x faster at
+    40k vertices and solves faster (docs/perf_euclidean.md); SuperLU's
+    default partial pivoting is about 10x slower than either.  Returns the
     ``scipy.sparse.linalg.SuperLU`` object (``.solve(b)``).
     """
-    return sla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+    return sla.splu(sp.csc_matrix(A), permc_spec="COLAMD", diag_pivot_thresh=0.0,
                     options={"SymmetricMode": True})
 
 

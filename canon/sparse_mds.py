@@ -56,8 +56,9 @@ class LaplacianSolver:
     One vertex of every connected component of the pair graph is pinned
     (its row and column removed: the reduced matrix is positive definite),
     the reduced ``V`` is factored once by ``scipy.sparse.linalg.splu``
-    (symmetric mode: minimum-degree ordering, diagonal pivots; :func:`canonforms.canon.conformal.spd_factor`), and each solution is shifted to
-    zero mean on each component.  Because ``B``'s columns sum to zero on
+    (COLAMD ordering, diagonal pivots:
+    :func:`canonforms.canon.conformal.spd_factor`), and each solution is
+    shifted to zero mean on each component.  Because ``B``'s columns sum to zero on
     each component (true of ``B(X) X``), that is exactly ``V+ B``.
 
     Attributes
