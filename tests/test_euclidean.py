@@ -18,7 +18,7 @@ DEV = BACKENDS[0]
 ROWS = ["euclidean_random", "euclidean_normalised"]
 #: mean relative edge-length error stated for the default beta on the built-in meshes
 #: (docs/perf_euclidean.md measures it over the whole data set)
-EDGE_BOUND = {"euclidean_random": 0.30, "euclidean_normalised": 0.20}
+EDGE_BOUND = {"euclidean_random": 0.08, "euclidean_normalised": 0.08}
 
 
 def test_registered_in_paper_order():

@@ -56,9 +56,9 @@ from ..sparse_mds import SOLVERS, sparse_smacof
 __all__ = ["feature_points", "euclidean_pairs", "euclidean_embedding", "BETA_RANDOM", "BETA_NORMALISED"]
 
 #: default ``beta`` of ``euclidean_random`` (tuned on the built-in data set; docs/perf_euclidean.md)
-BETA_RANDOM = 100.0
+BETA_RANDOM = 10.0
 #: default ``beta`` of ``euclidean_normalised`` (tuned on the built-in data set; docs/perf_euclidean.md)
-BETA_NORMALISED = 100.0
+BETA_NORMALISED = 300.0
 #: feature-pair target distance (Pickup et al. 2015), in units of the max radius
 FEATURE_TARGET = 10.0
 #: edge lengths are clamped at this fraction of the mean edge length for the weights
