@@ -31,7 +31,6 @@ import argparse
 import json
 import os
 import platform
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -42,7 +41,7 @@ import scipy.sparse as sp
 from tqdm import tqdm
 
 from canonforms.canon import Mesh, simplify
-from canonforms.canon.conformal import mesh_edges, spd_factor
+from canonforms.canon.conformal import mesh_edges
 from canonforms.canon.meshops import icosphere
 from canonforms.canon.methods.euclidean import BETA_NORMALISED, BETA_RANDOM, euclidean_embedding
 from canonforms.canon.sparse_mds import LaplacianSolver, sparse_guttman_step, weight_laplacian

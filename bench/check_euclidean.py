@@ -40,7 +40,9 @@ def main():
         var = None if variant == "none" else variant
         ds = load_dataset("synthetic", variant=var, progress=False)
         pairs = pose_pairs(ds)
-        pr0 = float(np.mean([pose_residual(ds.meshes[a].vertices, ds.meshes[b].vertices) for a, b in pairs]))
+        # topo_noise re-meshes each model (fused limbs): no two poses share faces there, no residual
+        pr0 = (float(np.mean([pose_residual(ds.meshes[a].vertices, ds.meshes[b].vertices) for a, b in pairs]))
+               if pairs else None)
         for method in ROWS:
             forms, edge, t0 = {}, [], time.perf_counter()
             for k, m in enumerate(tqdm(ds.meshes, desc=f"{variant} {method}")):
@@ -55,7 +57,7 @@ def main():
                 edge.append(edge_length_distortion(m, f)["mean"])
             sec = (time.perf_counter() - t0) / len(ds.meshes)
             ok = [(a, b) for a, b in pairs if a in forms and b in forms]
-            pr1 = float(np.mean([pose_residual(forms[a].vertices, forms[b].vertices) for a, b in ok]))
+            pr1 = float(np.mean([pose_residual(forms[a].vertices, forms[b].vertices) for a, b in ok])) if ok else None
             row = {"variant": variant, "method": method, "meshes": len(ds.meshes), "ok": len(forms),
                    "edge_mean": float(np.mean(edge)), "edge_worst": float(np.max(edge)),
                    "pose_residual_original": pr0, "pose_residual_form": pr1, "pose_pairs": len(ok),
@@ -72,8 +74,9 @@ def main():
              "| variant | method | ok / meshes | edge err mean | edge err worst mesh | pose res. original | pose res. form | s/model |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        pr = lambda x: "n/a" if x is None else f"{x:.4f}"  # noqa: E731
         lines.append(f"| {r['variant']} | {r['method']} | {r['ok']} / {r['meshes']} | {r['edge_mean']:.4f} |"
-                     f" {r['edge_worst']:.4f} | {r['pose_residual_original']:.4f} | {r['pose_residual_form']:.4f} |"
+                     f" {r['edge_worst']:.4f} | {pr(r['pose_residual_original'])} | {pr(r['pose_residual_form'])} |"
                      f" {r['seconds_per_model']:.3f} |")
     lines += ["", f"failures: {len(failures)}"] + [f"- {f}" for f in failures]
     (out / "check_euclidean.md").write_text("\n".join(lines) + "\n")
