@@ -17,7 +17,7 @@ form.  Every other pair has weight 0.
 
 * ``euclidean_random``: when fewer than ``round(sqrt(n))`` local maxima exist,
   the set is padded to exactly that many with vertices drawn at random
-  (seeded by ``seed``), as in the paper.
+  (``numpy.random.default_rng(seed + component index)``), as in the paper.
 * ``euclidean_normalised``: only the local maxima are used; the edge weights
   are divided by the number of edges and the feature-pair weights by their
   sum, so both terms have total weight of order 1 whatever the mesh size.
@@ -25,8 +25,13 @@ form.  Every other pair has weight 0.
 Choices where the paper leaves a gap (documented, deterministic):
 
 * ``beta`` *(not given in the paper)* was tuned on the built-in data set
-  (``docs/perf_euclidean.md`` gives the search, the proxy and its effect):
-  the defaults are the values below.
+  (``docs/perf_euclidean.md`` gives the search and its effect): a smaller
+  beta straightens the pose more (lower pose residual between two poses of
+  one subject) but stretches the edges.  The default of each row is the
+  smallest beta of the search whose mean relative edge-length error stays
+  within 5% (the method's premise is that edges keep their length):
+  ``BETA_RANDOM = 10``, ``BETA_NORMALISED = 300`` (the normalised row divides
+  the edge weights by the number of edges, hence the larger value).
 * Edge lengths below ``1e-3`` of the mean edge length are clamped to that for
   the weight only (a zero-length edge would get an infinite weight).
 * Disconnected meshes: each connected component gets its own feature points
