@@ -1,0 +1,80 @@
+"""Row 12 of the paper's tables: the skeleton-driven canonical form (Pickup et al. 2016).
+
+1. Curve skeleton by mesh contraction (Au et al. 2008;
+   :func:`canonforms.canon.skeleton.curve_skeleton`): nodes, bones and the
+   node every vertex belongs to.
+2. A pose-neutral skeleton: metric SMACOF
+   (:func:`canonforms.canon.mds.smacof`, the device Guttman kernel) of the
+   shortest-path distances along the bones between all nodes, started from
+   the node positions, ``rtol = 1e-3``, at most 100 updates (the MATLAB
+   code's settings).  Bent limbs straighten: along-skeleton distances become
+   Euclidean ones.
+3. The mesh follows its skeleton: every bone's minimal rotation (old to new
+   direction, no twist) drives the triangles assigned to it, and one sparse
+   least-squares solve places all vertices (Yan et al. 2008;
+   :func:`canonforms.canon.skeleton_deform.skeleton_deform`).
+
+Because the surface is moved by rotations of its triangles rather than
+replaced by an embedding, local detail (edge lengths inside a part,
+bumps, fingers of a hand that the skeleton resolves) is kept.
+
+Fallbacks: a skeleton of at most two nodes (a blob or a single segment)
+has no pose to undo; the input is returned unchanged.  Disconnected meshes
+get a skeleton whose pieces are joined by their shortest Euclidean edges,
+so the SMACOF distances are finite.  A mesh with no face, a vertex in no
+face, or zero area raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mesh import Mesh
+from ..registry import register
+
+
+@register("skeleton", label="Skeleton",
+          approximation="the skeleton is extracted on a quadric simplification to 2,000 vertices by default"
+                        " (simplify_to), and the Yan simplex's fourth vertex is Sumner's c / sqrt|c|")
+def skeleton(mesh: Mesh, *, device=None, simplify_to=2000, w_shape: float = 1.0, w_sample: float = 1.0,
+             smacof_rtol: float = 1e-3, smacof_max_iter: int = 100):
+    """Skeleton-driven canonical form (see the module docstring).
+
+    Parameters
+    ----------
+    mesh : Mesh
+    device : None or str
+        Where the SMACOF Guttman transform runs; the contraction, surgery
+        and deformation are host sparse linear algebra.
+    simplify_to : int or None
+        Extract the skeleton on a simplification to about this many vertices
+        (default 2000, the paper's resolution); None: the full mesh.  The
+        deformation always moves every input vertex.
+    w_shape, w_sample : float
+        Surgery cost weights (1 and 1 in the MATLAB code).
+    smacof_rtol, smacof_max_iter : float, int
+        SMACOF stopping rule (Pickup's: stop when the stress falls by less
+        than ``rtol`` relative).
+
+    Returns
+    -------
+    (n, 3) float64 vertex positions, in the input's units and roughly its place.
+    """
+    from ..mds import smacof
+    from ..procrustes import procrustes
+    from ..skeleton import curve_skeleton
+    from ..skeleton_deform import skeleton_deform
+
+    sk = curve_skeleton(mesh, simplify_to=simplify_to, w_shape=w_shape, w_sample=w_sample)
+    V = mesh.vertices
+    if len(sk.nodes) <= 2:
+        return V.copy()
+    D = sk.distances()
+    np.fill_diagonal(D, 0.0)
+    res = smacof(D, init=sk.nodes, rtol=smacof_rtol, max_iter=smacof_max_iter, device=device)
+    Q = np.asarray(res.embedding_, dtype=np.float64)
+    # remove the global rotation and translation SMACOF is free to add: per-bone minimal rotations
+    # carry no twist, so they reproduce a global rotation only approximately
+    owned = np.bincount(sk.vertex_to_node, minlength=len(Q)).astype(np.float64)
+    Q = procrustes(sk.nodes, Q, weights=owned, scale=False, reflection=False).apply(Q)
+    return skeleton_deform(V, mesh.faces, sk.nodes, Q, sk.edges, sk.vertex_to_node)
