@@ -1,0 +1,63 @@
+"""The ``skeleton`` canonical-form row (Pickup et al. 2016) through the registry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from canonforms.canon import METHODS, Mesh, canonical_form
+from canonforms.canon.meshops import icosphere
+from canonforms.canon.quality import edge_length_distortion, laplacian_detail_error, pose_residual
+from canonforms.retrieval.synthetic import generate_model
+
+from skeleton_shapes import star
+
+
+def test_registered():
+    info = METHODS["skeleton"]
+    assert info.label == "Skeleton"
+    assert info.defaults["simplify_to"] == 2000 and info.defaults["smacof_rtol"] == 1e-3
+    assert info.defaults["smacof_max_iter"] == 100
+
+
+@pytest.mark.parametrize("cls,variant", [("humanoid", None), ("quadruped", "noise"), ("snake", "topo_noise")])
+def test_finite_form_with_the_input_faces_and_details_kept(cls, variant):
+    mesh = generate_model(cls, 1, 2, variant=variant)
+    form = canonical_form(mesh, "skeleton")
+    assert np.array_equal(form.faces, mesh.faces)
+    assert np.all(np.isfinite(form.vertices))
+    assert form.metadata["canonical_form"]["method"] == "skeleton"
+    # triangles are moved by rotations: edge lengths change little (classic MDS: about 0.17-0.25 here)
+    assert edge_length_distortion(mesh, form)["mean"] < 0.12
+    assert laplacian_detail_error(mesh, form) < 0.5
+
+
+def test_straightens_a_pose_pair():
+    # two poses of one subject (shared connectivity): their forms are closer than the inputs
+    a = generate_model("humanoid", 0, 0)
+    b = generate_model("humanoid", 0, 1)
+    fa, fb = canonical_form(a, "skeleton"), canonical_form(b, "skeleton")
+    assert pose_residual(fa, fb) < 0.75 * pose_residual(a, b)
+
+
+def test_same_form_on_every_backend(device):
+    m = star(3, n_vertices=700, grid=44)
+    ref = canonical_form(m, "skeleton", device="cpu").vertices
+    got = canonical_form(m, "skeleton", device=device).vertices
+    assert np.all(np.isfinite(got))
+    # SMACOF runs in float32 on the device; everything else is the same host code
+    assert np.abs(got - ref).max() < 1e-3 * np.ptp(ref, axis=0).max()
+
+
+def test_a_blob_falls_back_to_the_input():
+    V, F = icosphere(3)  # a sphere contracts to a point: a skeleton of <= 2 nodes, no pose to undo
+    form = canonical_form(Mesh(V * 2.0, F), "skeleton")
+    assert np.array_equal(form.vertices, V * 2.0)
+
+
+def test_bad_input():
+    V, F = icosphere(1)
+    with pytest.raises(ValueError, match="no face"):
+        canonical_form(Mesh(np.vstack([V, [[4.0, 0, 0]]]), F), "skeleton")
+    with pytest.raises(ValueError, match="simplify_to"):
+        canonical_form(Mesh(V, F), "skeleton", simplify_to=1)
