@@ -8,7 +8,8 @@ Models: the synthetic ``humanoid`` (subject 0, pose 1) generated at each
 size.  Correctness first: the form must be finite, keep the input's faces
 and keep edge lengths (mean distortion < 0.2), and the capsule test shape's
 skeleton must be a path.  One warm-up run outside the timing (it also
-compiles the SMACOF kernel); then the median of ``--repeat`` runs of
+compiles the SMACOF kernel); then the median of ``--repeat`` runs (wall
+clock, and the process's CPU time, which a shared machine inflates less) of
 ``canonical_form(mesh, "skeleton", device=...)``, and one run of each stage
 (simplification + contraction + surgery + refinement =
 ``curve_skeleton``, SMACOF of the skeleton distances, Yan deformation).
@@ -106,14 +107,16 @@ def main(argv=None):
             dist = edge_length_distortion(mesh, form)["mean"]
             if not ok or dist >= 0.2:
                 raise SystemExit(f"correctness: n={n} {label}: finite/faces {ok}, edge distortion {dist:.3f}")
-            times = []
+            times, cpu = [], []
             for _ in range(repeat):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 canonical_form(mesh, "skeleton", device=args.device, **params)
                 times.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
             st = _stages(mesh, args.device, params.get("simplify_to", 2000))
             results.append({"n_vertices": mesh.n_vertices, "variant": label, "median_s": statistics.median(times),
                             "min_s": min(times), "max_s": max(times), "repeat": repeat,
+                            "cpu_median_s": statistics.median(cpu),
                             "edge_distortion": dist, **st})
     import warp
 
@@ -124,12 +127,12 @@ def main(argv=None):
     lines = [f"# skeleton canonical form ({head['date']})", "", f"`{head['command']}`", "",
              f"device {args.device}; CPU {head['cpu']}; numpy {head['numpy']}, scipy {head['scipy']},"
              f" warp {head['warp']}", "", f"Paper: {PAPER_TABLE7}.", "",
-             "| vertices | variant | row median s (min-max, runs) | skeleton s | SMACOF s | deform s | nodes |"
+             "| vertices | variant | row median s (min-max, runs) | process CPU s | skeleton s | SMACOF s | deform s | nodes |"
              " contraction | edge distortion |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in results:
         lines.append(f"| {r['n_vertices']} | {r['variant']} | {r['median_s']:.2f} ({r['min_s']:.2f}-{r['max_s']:.2f},"
-                     f" {r['repeat']}) | {r['skeleton_s']:.2f} | {r['smacof_s']:.3f} | {r['deform_s']:.2f} |"
+                     f" {r['repeat']}) | {r['cpu_median_s']:.2f} | {r['skeleton_s']:.2f} | {r['smacof_s']:.3f} | {r['deform_s']:.2f} |"
                      f" {r['nodes']} | {r['contraction_iters']} it, {r['contraction_stop']} | {r['edge_distortion']:.3f} |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

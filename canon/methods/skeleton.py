@@ -9,10 +9,22 @@
    the node positions, ``rtol = 1e-3``, at most 100 updates (the MATLAB
    code's settings).  Bent limbs straighten: along-skeleton distances become
    Euclidean ones.
+   The result is rigidly aligned to the input skeleton (Kabsch, nodes
+   weighted by the vertices they own): the per-bone rotations have no
+   twist, so a global rotation left in by SMACOF would reach the mesh only
+   approximately.
 3. The mesh follows its skeleton: every bone's minimal rotation (old to new
    direction, no twist) drives the triangles assigned to it, and one sparse
    least-squares solve places all vertices (Yan et al. 2008;
    :func:`canonforms.canon.skeleton_deform.skeleton_deform`).
+
+Departures from the MATLAB code: the skeleton is extracted
+on a simplification (``simplify_to``, see
+:mod:`canonforms.canon.skeleton`); its chain nodes are smoothed
+(``smooth_iterations``, 10 passes), because re-centring on irregular vertex patches leaves a
+zig-zag whose bones SMACOF would straighten into spurious rotations; the
+alignment above; the simplex's fourth vertex
+(:mod:`canonforms.canon.skeleton_deform`).
 
 Because the surface is moved by rotations of its triangles rather than
 replaced by an embedding, local detail (edge lengths inside a part,
@@ -35,9 +47,11 @@ from ..registry import register
 
 @register("skeleton", label="Skeleton",
           approximation="the skeleton is extracted on a quadric simplification to 2,000 vertices by default"
-                        " (simplify_to), and the Yan simplex's fourth vertex is Sumner's c / sqrt|c|")
+                        " (simplify_to); chain nodes are Laplacian-smoothed and the SMACOF skeleton is rigidly"
+                        " aligned to the input's before the bone rotations are taken; the Yan simplex's fourth"
+                        " vertex is Sumner's c / sqrt|c|")
 def skeleton(mesh: Mesh, *, device=None, simplify_to=2000, w_shape: float = 1.0, w_sample: float = 1.0,
-             smacof_rtol: float = 1e-3, smacof_max_iter: int = 100):
+             smooth_iterations: int = 10, smacof_rtol: float = 1e-3, smacof_max_iter: int = 100):
     """Skeleton-driven canonical form (see the module docstring).
 
     Parameters
@@ -52,6 +66,8 @@ def skeleton(mesh: Mesh, *, device=None, simplify_to=2000, w_shape: float = 1.0,
         deformation always moves every input vertex.
     w_shape, w_sample : float
         Surgery cost weights (1 and 1 in the MATLAB code).
+    smooth_iterations : int
+        Laplacian smoothing passes over the skeleton's chain nodes (0: none).
     smacof_rtol, smacof_max_iter : float, int
         SMACOF stopping rule (Pickup's: stop when the stress falls by less
         than ``rtol`` relative).
@@ -65,7 +81,8 @@ def skeleton(mesh: Mesh, *, device=None, simplify_to=2000, w_shape: float = 1.0,
     from ..skeleton import curve_skeleton
     from ..skeleton_deform import skeleton_deform
 
-    sk = curve_skeleton(mesh, simplify_to=simplify_to, w_shape=w_shape, w_sample=w_sample)
+    sk = curve_skeleton(mesh, simplify_to=simplify_to, w_shape=w_shape, w_sample=w_sample,
+                        smooth_iterations=smooth_iterations)
     V = mesh.vertices
     if len(sk.nodes) <= 2:
         return V.copy()

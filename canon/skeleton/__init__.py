@@ -77,7 +77,8 @@ class Skeleton:
 
 
 def curve_skeleton(mesh: Mesh, *, simplify_to: int | None = 2000, w_shape: float = 1.0, w_sample: float = 1.0,
-                   junction_ratio: float = 0.9, smooth_iterations: int = 10, max_iter: int = 20, area_ratio: float = 0.01) -> Skeleton:
+                   junction_ratio: float = 0.9, smooth_iterations: int = 10, max_iter: int = 20,
+                   area_ratio: float = 0.01) -> Skeleton:
     """Curve skeleton of ``mesh`` (see the package docstring).
 
     Parameters
