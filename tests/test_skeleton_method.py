@@ -10,7 +10,10 @@ from canonforms.canon.meshops import icosphere
 from canonforms.canon.quality import edge_length_distortion, laplacian_detail_error, pose_residual
 from canonforms.retrieval.synthetic import generate_model
 
-from skeleton_shapes import star
+from conftest import BACKENDS  # the run's backends (CANONFORMS_TEST_BACKENDS)
+from skeleton_shapes import capsule, star
+
+HOST = BACKENDS[0]  # Warp CPU here; the GPU box's Warp cannot compile for the CPU
 
 
 def test_registered():
@@ -23,7 +26,7 @@ def test_registered():
 @pytest.mark.parametrize("cls,variant", [("humanoid", None), ("quadruped", "noise"), ("snake", "topo_noise")])
 def test_finite_form_with_the_input_faces_and_details_kept(cls, variant):
     mesh = generate_model(cls, 1, 2, variant=variant)
-    form = canonical_form(mesh, "skeleton")
+    form = canonical_form(mesh, "skeleton", device=HOST)
     assert np.array_equal(form.faces, mesh.faces)
     assert np.all(np.isfinite(form.vertices))
     assert form.metadata["canonical_form"]["method"] == "skeleton"
@@ -36,13 +39,13 @@ def test_straightens_a_pose_pair():
     # two poses of one subject (shared connectivity): their forms are closer than the inputs
     a = generate_model("humanoid", 0, 0)
     b = generate_model("humanoid", 0, 1)
-    fa, fb = canonical_form(a, "skeleton"), canonical_form(b, "skeleton")
+    fa, fb = canonical_form(a, "skeleton", device=HOST), canonical_form(b, "skeleton", device=HOST)
     assert pose_residual(fa, fb) < 0.75 * pose_residual(a, b)
 
 
 def test_same_form_on_every_backend(device):
     m = star(3, n_vertices=700, grid=44)
-    ref = canonical_form(m, "skeleton", device="cpu").vertices
+    ref = canonical_form(m, "skeleton", device=HOST).vertices
     got = canonical_form(m, "skeleton", device=device).vertices
     assert np.all(np.isfinite(got))
     # SMACOF runs in float32 on the device; everything else is the same host code
@@ -51,13 +54,24 @@ def test_same_form_on_every_backend(device):
 
 def test_a_blob_falls_back_to_the_input():
     V, F = icosphere(3)  # a sphere contracts to a point: a skeleton of <= 2 nodes, no pose to undo
-    form = canonical_form(Mesh(V * 2.0, F), "skeleton")
+    form = canonical_form(Mesh(V * 2.0, F), "skeleton", device=HOST)
     assert np.array_equal(form.vertices, V * 2.0)
+
+
+def test_disconnected_mesh_gives_a_finite_form():
+    a = capsule(half_length=2.0, n_around=16)
+    V = np.vstack([a.vertices, a.vertices + np.array([5.0, 0.0, 0.0])])
+    two = Mesh(V, np.vstack([a.faces, a.faces + a.n_vertices]))
+    form = canonical_form(two, "skeleton", device=HOST)
+    assert np.all(np.isfinite(form.vertices))
+    # each piece is moved by rotations of its triangles: its edge lengths change little
+    for sl in (slice(0, a.n_vertices), slice(a.n_vertices, None)):
+        assert edge_length_distortion(Mesh(V[sl], a.faces), form.vertices[sl])["mean"] < 0.1
 
 
 def test_bad_input():
     V, F = icosphere(1)
     with pytest.raises(ValueError, match="no face"):
-        canonical_form(Mesh(np.vstack([V, [[4.0, 0, 0]]]), F), "skeleton")
+        canonical_form(Mesh(np.vstack([V, [[4.0, 0, 0]]]), F), "skeleton", device=HOST)
     with pytest.raises(ValueError, match="simplify_to"):
-        canonical_form(Mesh(V, F), "skeleton", simplify_to=1)
+        canonical_form(Mesh(V, F), "skeleton", device=HOST, simplify_to=1)
