@@ -1,0 +1,147 @@
+"""Row 15 of the paper's tables: maximum variance unfolding with a locally-linear detail term.
+
+Liu, Lian & Xiao (2017) unfold a mesh by maximum variance unfolding
+(Weinberger & Saul 2006): maximise the total variance of the vertices
+``sum_i |x_i - c|^2`` while every edge keeps its length, plus a
+locally-linear-embedding (LLE) reconstruction term weighted by ``alpha`` that
+keeps surface detail (``|(I - W) X|^2`` with 1-ring LLE weights ``W`` of the
+input, :func:`canonforms.canon.unfold.lle_weights`).  The paper solves a
+semidefinite programme, which does not scale past a few hundred vertices
+(about 8 minutes a 1,500-vertex model there).
+
+Here it is solved in 3-D coordinates in two stages:
+
+1. **large-scale unfolding** (host, :func:`canonforms.canon.unfold_global.distance_local_global`):
+   projective dynamics for the distance constraints (local step: each pair's
+   target vector of its rest length; global step: one prefactored sparse
+   solve) with the spread ``mu sum_i |x_i - c|^2``, ``mu = kappa *
+   lambda_2``, and the LLE penalty ``alpha |(I - W) X|^2`` in the global
+   matrix;
+   then the uniform scale that best restores the edge lengths;
+2. **projected-gradient refinement** (the kernel,
+   :func:`canonforms.canon.unfold.unfold`): ascent on
+   ``variance - alpha |(I - W) X|^2``, then Jacobi projection onto the
+   constraints until the largest relative violation is ``<= tol``.
+
+Constraints beyond the 1-ring: every pair of vertices two edges apart may
+not come closer than it is on the input (a lower bound, not an equality).
+A triangle fan can fold flat onto itself without changing any edge length
+(the dihedral angle at an edge is free), which is how edge-only MVU in
+coordinates "unfolds" a surface by crumpling it; folding shortens the 2-ring
+distances across the fold, unfolding lengthens them, so the lower bound
+forbids exactly the folds.  (Equality on the 2-ring would fix every
+dihedral angle and with it the pose.)
+
+Departures from the paper, all stated: coordinates instead of an SDP (no
+3-D projection of a high-dimensional solution: edge lengths are kept in 3-D
+itself to ``tol``); the 2-ring lower bounds; ``alpha``, ``kappa`` untuned
+defaults.  Needs no geodesics.  A disconnected mesh raises ``ValueError``
+(the spread would separate the components without bound).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mesh import Mesh
+from ..registry import register
+from ..unfold import DistanceConstraints, edge_constraints, lle_penalty, lle_weights, two_ring_pairs, unfold
+from ..unfold_global import distance_local_global
+
+__all__ = ["liu_form"]
+
+
+def _normalised(V: np.ndarray):
+    c = V.mean(axis=0)
+    r = float(np.sqrt(np.mean(np.sum((V - c) ** 2, axis=1))))
+    if not r > 0:
+        raise ValueError("all vertices coincide: nothing to unfold")
+    return (V - c) / r, r
+
+
+def _edge_scale(X, E, L0) -> float:
+    """Least-squares scale ``s`` matching ``s |x_i - x_j|`` to the rest lengths (undoes the spread's dilation).
+
+    The Jacobi sweeps remove a uniform dilation only slowly (it is their
+    slowest mode), so it is removed exactly here before the refinement.
+    """
+    L = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
+    return float((L @ L0) / (L @ L)) if (L @ L) > 0 else 1.0
+
+
+def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = True, global_iterations: int = 30,
+             iterations: int = 0, eta: float = 0.01, tol: float = 1e-2, max_polish: int = 300,
+             lle_reg: float = 1e-3, device=None, tuning=None):
+    """Liu et al.'s MVU canonical form of ``(V, F)``; see the module docstring.
+
+    Returns
+    -------
+    X : (n, 3) float64
+        At the input's scale (edge lengths kept), centred at the origin.
+    info : UnfoldResult
+        Of the refinement stage (``violation``, ``converged``, ...).
+    """
+    if alpha < 0:
+        raise ValueError(f"alpha must be >= 0, got {alpha}")
+    if not 0 <= kappa < 1:
+        raise ValueError(f"kappa must lie in [0, 1), got {kappa}")
+    X, r = _normalised(np.asarray(V, dtype=np.float64))
+    n = len(X)
+    cons = edge_constraints(X, F)
+    if two_ring:
+        P = two_ring_pairs(F, n)
+        lo = np.linalg.norm(X[P[:, 1]] - X[P[:, 0]], axis=1)
+        cons = DistanceConstraints.concat(cons, DistanceConstraints.from_lengths(P, lo, lower_only=True))
+    Q = lle_penalty(lle_weights(X, F, reg=lle_reg), alpha) if alpha > 0 else None
+    E = cons.pairs[np.isfinite(cons.hi)]
+    L0 = cons.lo[np.isfinite(cons.hi)]
+    # large-scale stage on the edges only: an inactive lower bound gives no restoring force, so with
+    # the spread term it would grow without limit
+    X = distance_local_global(X, E, L0, np.ones(len(L0)), Q=Q, kappa=kappa, iterations=global_iterations)
+    X = X * _edge_scale(X, E, L0)
+    if Q is not None:
+        # explicit ascent is stable while eta * ||A|| stays below about 1
+        eta = min(eta, 0.5 / max(float(abs(Q).sum(axis=1).max()), 1e-300))
+    res = unfold(X, cons, A=Q, a=1.0, eta=eta, iterations=iterations, tol=tol, max_polish=max_polish,
+                 device=device, tuning=tuning)
+    return (res.X - res.X.mean(axis=0)) * r, res
+
+
+@register("liu", label="Liu", approximation=(
+    "MVU solved in 3-D coordinates (projective-dynamics unfolding, then the projected-gradient kernel) instead of"
+    " an SDP; 2-ring lower-bound constraints against folding"))
+def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = True, global_iterations: int = 30,
+        iterations: int = 0, eta: float = 0.01, tol: float = 1e-2, max_polish: int = 300,
+        lle_reg: float = 1e-3, tuning=None, device=None):
+    """Liu, Lian & Xiao (2017) maximum-variance-unfolding canonical form.
+
+    Parameters
+    ----------
+    alpha : float
+        Weight of the LLE reconstruction term (default 1; 0 is plain MVU).
+    kappa : float
+        Spread weight of the large-scale stage, as a fraction of the smallest
+        non-zero eigenvalue of its system (default 0.3; in ``[0, 1)``).
+    two_ring : bool
+        Add the 2-ring lower-bound constraints (default True).
+    global_iterations : int
+        Local/global iterations of the large-scale stage (default 30).
+    iterations, eta, tol, max_polish :
+        Projected-gradient refinement: ascent iterations (default 0: the
+        variance ascent of the kernel is a pure dilation that its Jacobi sweeps
+        undo only slowly, so by default the kernel only projects the
+        large-scale result onto the constraints), step (default 0.01 on the
+        shape scaled to unit RMS radius, capped at ``0.5 / ||A||_inf``),
+        target largest relative constraint violation (default 1e-2) and most
+        projection sweeps (default 300).  The projection stops at whichever
+        comes first; on articulated meshes it usually stops at the sweep cap
+        (the form is then returned as it stands, see ``info.converged``).
+    lle_reg : float
+        Gram-matrix regularisation of the LLE weights, relative to its trace (default 1e-3).
+    tuning : UnfoldTuning, optional
+        Non-algorithmic kernel knobs.
+    """
+    X, _ = liu_form(mesh.vertices, mesh.faces, alpha=alpha, kappa=kappa, two_ring=two_ring,
+                    global_iterations=global_iterations, iterations=iterations, eta=eta, tol=tol,
+                    max_polish=max_polish, lle_reg=lle_reg, device=device, tuning=tuning)
+    return X

@@ -1,0 +1,98 @@
+"""Row 14 of the paper's tables: detail-preserving unfolding without geodesics (Sahillioglu & Kavan 2016).
+
+The method moves the vertices as far apart from each other as possible
+(the spread ``sum_{i<j} |x_i - x_j|^2 = n sum_i |x_i - c|^2``) under a
+finite-element regulariser that keeps the shape locally rigid.  It uses no
+geodesic distances, so a fused limb (topological noise) changes only the
+surface near the fusion, not the whole metric.
+
+Implementation, on the **surface** (the paper regularises a tetrahedral mesh
+of the volume; no well-kept non-GPL tetrahedraliser that keeps the surface
+vertices is a dependency here: TetGen is AGPL and TetWild re-meshes the
+surface, so the volumetric variant is not provided):
+
+1. **large-scale unfolding** (:func:`canonforms.canon.unfold_global.arap_local_global`):
+   local/global minimisation of the as-rigid-as-possible energy with
+   cotangent (linear FE) weights minus ``mu`` times the spread,
+   ``mu = kappa * lambda_2`` of the stiffness matrix;
+2. the uniform scale that best restores the edge lengths;
+3. **constraint projection** by the projected-gradient kernel
+   (:func:`canonforms.canon.unfold.unfold`): every edge keeps its length
+   (hard) and every pair of vertices opposite an interior edge keeps its
+   distance as a spring of stiffness ``bending`` (the mass-spring surrogate of
+   the FE bending stiffness), until the largest relative violation is
+   ``<= tol`` or ``max_polish`` sweeps ran.
+
+Works on any mesh whose edge graph is connected (non-manifold and
+non-watertight input included: the energy is a sum over edges); a
+disconnected mesh raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mesh import Mesh
+from ..registry import register
+from ..unfold import DistanceConstraints, bending_pairs, edge_constraints, unfold
+from ..unfold_global import arap_local_global
+from .liu import _edge_scale, _normalised
+
+__all__ = ["yusuf_form"]
+
+
+def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5,
+               iterations: int = 0, eta: float = 0.01, tol: float = 1e-2, max_polish: int = 200,
+               device=None, tuning=None):
+    """Yusuf's (Sahillioglu & Kavan 2016) unfolded form of ``(V, F)``; see the module docstring.
+
+    Returns
+    -------
+    X : (n, 3) float64
+        At the input's scale, centred at the origin.
+    info : UnfoldResult
+        Of the constraint-projection stage.
+    """
+    if not 0 <= kappa < 1:
+        raise ValueError(f"kappa must lie in [0, 1), got {kappa}")
+    if not 0 < bending <= 1:
+        raise ValueError(f"bending must lie in (0, 1], got {bending}")
+    X, r = _normalised(np.asarray(V, dtype=np.float64))
+    Vn = X.copy()
+    edges = edge_constraints(Vn, F)
+    cons = edges
+    P = bending_pairs(F)
+    if len(P):
+        lp = np.linalg.norm(Vn[P[:, 1]] - Vn[P[:, 0]], axis=1)
+        cons = DistanceConstraints.concat(edges, DistanceConstraints.from_lengths(P, lp, stiffness=bending))
+    X = arap_local_global(Vn, F, kappa=kappa, iterations=global_iterations)
+    X = X * _edge_scale(X, edges.pairs, edges.lo)
+    res = unfold(X, cons, a=1.0, eta=eta, iterations=iterations, tol=tol, max_polish=max_polish,
+                 device=device, tuning=tuning)
+    return (res.X - res.X.mean(axis=0)) * r, res
+
+
+@register("yusuf", label="Yusuf", approximation=(
+    "surface ARAP (cotangent FE) regulariser instead of a tetrahedral FEM; spread pushed by local/global solves,"
+    " edges restored by the projected-gradient kernel"))
+def yusuf(mesh: Mesh, *, kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5, iterations: int = 0,
+          eta: float = 0.01, tol: float = 1e-2, max_polish: int = 200, tuning=None, device=None):
+    """Sahillioglu & Kavan (2016) unfolding canonical form, on the surface.
+
+    Parameters
+    ----------
+    kappa : float
+        Spread weight as a fraction of the stiffness matrix's smallest
+        non-zero eigenvalue (default 0.3; in ``[0, 1)``).
+    global_iterations : int
+        Local/global ARAP iterations (default 20).
+    bending : float
+        Stiffness of the bending springs (default 0.5).
+    iterations, eta, tol, max_polish :
+        As in :func:`canonforms.canon.methods.liu.liu` (defaults 0, 0.01,
+        1e-2 and 200 sweeps).
+    tuning : UnfoldTuning, optional
+    """
+    X, _ = yusuf_form(mesh.vertices, mesh.faces, kappa=kappa, global_iterations=global_iterations, bending=bending,
+                      iterations=iterations, eta=eta, tol=tol, max_polish=max_polish, device=device, tuning=tuning)
+    return X

@@ -1,0 +1,175 @@
+"""Local/global unfolding: the large-scale motion that local constraint sweeps cannot propagate.
+
+Ascending the variance of a closed triangle mesh under edge-length
+constraints with the Jacobi sweeps of :mod:`canonforms.kernels.unfold` moves
+the surface only locally: the variance gradient is a pure dilation, the sweeps
+undo it edge by edge, and the rotation of a whole limb about its joint (the
+motion that unfolds a pose) has to diffuse through ``O((length/h)^2)`` sweeps;
+moreover a closed triangulated surface is generically rigid in 3-D (Gluck
+1975), so exact edge lengths admit no unfolding at all.  This module does
+the large-scale step the way projective dynamics / as-rigid-as-possible
+solvers do (Bouaziz et al. 2014; Sorkine & Alexa 2007): alternate
+
+* a **local step**: per element, the closest rest-shaped target (an edge of
+  its rest length along its current direction, or the best rotation of a
+  vertex's 1-ring, by SVD), and
+* a **global step**: one prefactored sparse solve
+  ``(S + Q - mu I) X = b(targets)`` with ``S`` the graph/cotangent Laplacian of
+  the elements, ``Q`` an optional PSD detail penalty (Liu's LLE term) and
+  ``mu`` the weight of the spread ``sum_i |x_i - c|^2`` that pushes the
+  vertices apart.
+
+``mu = kappa * lambda_2`` with ``lambda_2`` the smallest non-zero eigenvalue
+of ``S + Q``: ``kappa < 1`` keeps the system positive definite on centred
+configurations, so every global step has a unique minimiser; the constant
+(translation) mode is removed by re-centring.  The result is a smooth
+unfolded pose with edge lengths kept approximately; the methods then hand it
+to the projected-gradient kernel, which restores the constraints to its
+stated tolerance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .operators import cotan_laplacian
+from .quality import unique_edges
+
+__all__ = ["fiedler_value", "distance_local_global", "arap_local_global"]
+
+
+def fiedler_value(S: sp.spmatrix) -> float:
+    """Smallest non-zero eigenvalue of a PSD matrix whose null space is the constants.
+
+    Computed by shift-invert Lanczos just below zero (two eigenpairs: the
+    constant one and the next); ``ValueError`` when the graph is
+    disconnected (a second zero eigenvalue).
+    """
+    n = S.shape[0]
+    v0 = np.random.default_rng(0).uniform(-1.0, 1.0, n)
+    scale = float(abs(S.diagonal()).mean()) or 1.0
+    try:
+        ev = spla.eigsh(S.tocsc(), k=2, sigma=-1e-6 * scale, which="LM", v0=v0, return_eigenvectors=False)
+    except (spla.ArpackNoConvergence, RuntimeError):
+        import scipy.linalg as la
+
+        ev = la.eigh(S.toarray(), eigvals_only=True, subset_by_index=[0, 1])
+    lam = float(np.max(ev))
+    if lam <= 1e-10 * scale:
+        raise ValueError("the element graph is disconnected (a second zero eigenvalue); unfold each component")
+    return lam
+
+
+def _factor(S: sp.spmatrix, mu: float):
+    n = S.shape[0]
+    return spla.splu((S - mu * sp.identity(n)).tocsc(), permc_spec="MMD_AT_PLUS_A")
+
+
+def distance_local_global(X0, pairs, lengths, weights, *, lower=None, Q=None, kappa: float = 0.5,
+                          iterations: int = 30) -> np.ndarray:
+    """Push vertices apart while keeping pair distances (projective dynamics for distance constraints).
+
+    Minimises ``sum_k w_k |x_i - x_j - t_k|^2 + tr(X^T Q X) / 2 - mu sum_i |x_i - c|^2 / 2``
+    (the ``1/2`` of the pair term folded into ``w``), with the local target
+    ``t_k = l_k (x_i - x_j) / |x_i - x_j|`` (for a lower-bound pair,
+    ``max(l_k, |x_i - x_j|)`` along the same direction).
+
+    Parameters
+    ----------
+    X0 : (n, 3) float64
+        Start (and rest) positions.
+    pairs : (p, 2) int, lengths : (p,) float, weights : (p,) float
+    lower : (p,) bool, optional
+        Pairs that are lower bounds only.
+    Q : (n, n) sparse PSD, optional
+        Detail penalty (rows summing to zero).
+    kappa : float
+        ``mu = kappa * lambda_2(S + Q)`` (see the module docstring), in ``[0, 1)``.
+    iterations : int
+
+    Returns
+    -------
+    X : (n, 3) float64, centred.
+    """
+    X = np.array(X0, dtype=np.float64)
+    n = len(X)
+    pairs = np.asarray(pairs, dtype=np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    w = np.asarray(weights, dtype=np.float64)
+    lengths = np.asarray(lengths, dtype=np.float64)
+    lower = np.zeros(len(pairs), bool) if lower is None else np.asarray(lower, bool)
+    Wm = sp.coo_matrix((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
+    S = (sp.diags(np.asarray(Wm.sum(axis=1)).ravel()) - Wm).tocsr()
+    if Q is not None:
+        S = (S + sp.csr_matrix(Q)).tocsr()
+    lu = _factor(S, kappa * fiedler_value(S))
+    D = sp.csr_matrix((np.r_[w, -w], (np.r_[i, j], np.r_[np.arange(len(w)), np.arange(len(w))])), shape=(n, len(w)))
+    X -= X.mean(axis=0)
+    for _ in range(int(iterations)):
+        d = X[i] - X[j]
+        L = np.linalg.norm(d, axis=1)
+        L = np.where(L > 0, L, 1.0)
+        target = np.where(lower, np.maximum(lengths, L), lengths)
+        t = d * (target / L)[:, None]
+        X = lu.solve(np.asarray(D @ t))
+        X -= X.mean(axis=0)
+    return X
+
+
+def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30) -> np.ndarray:
+    """Push vertices apart under the as-rigid-as-possible (linear FE) energy of the surface.
+
+    Minimises ``E_arap(X) - mu sum_i |x_i - c|^2 / 2`` where
+    ``E_arap = 1/2 sum_i sum_{j in N(i)} w_ij |(x_i - x_j) - R_i (v_i - v_j)|^2``
+    with cotangent weights ``w_ij`` (the linear finite-element stiffness of
+    the rest surface; negative weights of obtuse triangles are clamped to 0,
+    which keeps the system PSD), rotations ``R_i`` from the SVD of the
+    1-ring covariance (reflections excluded).
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Rest positions.
+    F : (m, 3) int64
+    X0 : (n, 3), optional
+        Start (default ``V``).
+    kappa : float
+        ``mu = kappa * lambda_2(L)``, in ``[0, 1)``.
+    iterations : int
+
+    Returns
+    -------
+    X : (n, 3) float64, centred.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    n = len(V)
+    E = unique_edges(F)
+    i, j = E[:, 0], E[:, 1]
+    Lc = cotan_laplacian(V, F).tocsr()
+    w = np.maximum(-np.asarray(Lc[i, j]).ravel(), 0.0)
+    w = np.where(w > 0, w, 1e-3 * (w.mean() if w.any() else 1.0))
+    Wm = sp.coo_matrix((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
+    S = (sp.diags(np.asarray(Wm.sum(axis=1)).ravel()) - Wm).tocsr()
+    lu = _factor(S, kappa * fiedler_value(S))
+    X = (V if X0 is None else np.asarray(X0, dtype=np.float64)).copy()
+    X -= X.mean(axis=0)
+    dV = V[i] - V[j]
+    for _ in range(int(iterations)):
+        dX = X[i] - X[j]
+        P = w[:, None, None] * dX[:, :, None] * dV[:, None, :]  # (e, 3, 3)
+        C = np.zeros((n, 3, 3))
+        np.add.at(C, i, P)
+        np.add.at(C, j, P)
+        U, _, Wt = np.linalg.svd(C)
+        flip = np.linalg.det(U @ Wt) < 0
+        U[flip, :, 2] *= -1
+        R = U @ Wt
+        be = w[:, None] * np.einsum("eab,eb->ea", 0.5 * (R[i] + R[j]), dV)
+        b = np.zeros((n, 3))
+        np.add.at(b, i, be)
+        np.add.at(b, j, -be)
+        X = lu.solve(b)
+        X -= X.mean(axis=0)
+    return X

@@ -1,0 +1,341 @@
+"""Variance-unfolding projected gradients (NVIDIA Warp + OpenCL twin).
+
+One iteration of the unfolding solver on vertex positions ``X (n, 3) float32``:
+
+1. **ascent step** on the objective
+   ``f(X) = a/2 sum_i |x_i - c|^2 - 1/2 tr(X^T A X) + tr(B^T X)``
+   (``c`` the centroid, ``A (n, n)`` a sparse symmetric matrix, ``B (n, 3)``):
+   ``x_i <- x_i + eta * (a (x_i - c) - (A X)_i + b_i)``.  The first term is
+   the total variance (``n sum_i |x_i - c|^2 = sum_{i<j} |x_i - x_j|^2``, the
+   spread of all pairs); a spread of given pairs ``sum w_ij |x_i - x_j|^2``
+   enters ``A`` as minus its graph Laplacian; a quadratic regulariser (the
+   LLE error ``|(I - W) X|^2`` of Liu et al. 2017) enters ``A`` as
+   ``2 alpha (I - W)^T (I - W)``.  The caller assembles ``A`` and ``B``.
+2. **constraint projection**, one sweep of Jacobi with averaging over the
+   distance constraints ``lo_k <= |x_i - x_j| <= hi_k`` (equality when
+   ``lo = hi``, a lower bound when ``hi = inf``), each with a stiffness
+   ``w_k`` in ``(0, 1]``: for every constraint touching vertex ``i``,
+   ``delta_k = w_k/2 (|d| - clamp(|d|, lo, hi)) d / |d|`` with
+   ``d = x_j - x_i``, then ``x_i <- x_i + omega * sum_k delta_k / n_i`` with
+   ``n_i`` the number of constraints at ``i`` (Macklin et al.'s averaging).
+   Each vertex gathers over its own row of a symmetric CSR (every pair
+   stored at both ends), so a sweep is deterministic: no atomics, the same
+   order on every run.  A pair closer than ``1e-20`` (coincident vertices)
+   has no direction and is skipped.
+3. **violation**: per vertex ``max_k |(|d| - clamp(|d|, lo, hi))| / lo_k``
+   (``lo_k > 0``; the caller drops zero-length constraints), reduced on the host.
+
+The centroid is a deterministic one-block reduction (fixed strides, a tile
+tree on CUDA; one thread walks all vertices on the Warp CPU).  Kernels run
+in float32; a sweep's result matches a float64 numpy sweep to about
+``1e-6`` of the coordinates' magnitude (tests/test_unfold.py).
+
+Kernels do not allocate or validate; :class:`UnfoldKernel` does.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+
+from .device import opencl_context, opencl_program, resolve_device, warp
+
+wp = warp()
+wp.set_module_options({"enable_backward": False})
+
+__all__ = ["UnfoldTuning", "UnfoldKernel"]
+
+
+@dataclass(frozen=True)
+class UnfoldTuning:
+    """Non-algorithmic knobs of the unfolding solver.
+
+    Attributes
+    ----------
+    block_dim : int
+        Threads of the centroid reduction block (work-items in OpenCL; a power of two).
+    check_every : int
+        Projection sweeps between two violation checks (each check copies
+        ``n`` floats back to the host).
+    host_on_cpu : bool
+        For ``device="cpu"``, run the vectorised float64 numpy/scipy host path
+        of :mod:`canonforms.canon.unfold` instead of the single-threaded Warp
+        CPU kernels (the same algorithm; the kernels stay tested on the CPU).
+    """
+
+    block_dim: int = 256
+    check_every: int = 16
+    host_on_cpu: bool = True
+
+    def __post_init__(self):
+        if self.block_dim < 1 or self.block_dim & (self.block_dim - 1):
+            raise ValueError(f"block_dim must be a power of two, got {self.block_dim}")
+        if self.check_every < 1:
+            raise ValueError(f"check_every must be >= 1, got {self.check_every}")
+
+
+@wp.kernel
+def _centroid(X: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.vec3)):
+    # c[0] = mean of X: fixed strided partial sums, then a tile tree (deterministic)
+    blk, lane = wp.tid()
+    n = X.shape[0]
+    s = wp.vec3(0.0, 0.0, 0.0)
+    j = lane
+    while j < n:
+        s = s + X[j]
+        j += wp.block_dim()
+    t = wp.tile_sum(wp.tile(s, preserve_type=True))
+    if lane == 0:
+        c[0] = wp.tile_extract(t, 0) / wp.float32(n)
+
+
+@wp.kernel
+def _ascent(X: wp.array(dtype=wp.vec3), c: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32),
+            col: wp.array(dtype=wp.int32), val: wp.array(dtype=wp.float32), B: wp.array(dtype=wp.vec3),
+            a: wp.float32, eta: wp.float32, Y: wp.array(dtype=wp.vec3)):
+    # Y = X + eta * (a (X - c) - A X + B)
+    i = wp.tid()
+    xi = X[i]
+    g = a * (xi - c[0]) + B[i]
+    for k in range(rowptr[i], rowptr[i + 1]):
+        g = g - val[k] * X[col[k]]
+    Y[i] = xi + eta * g
+
+
+@wp.func
+def _excess(L: wp.float32, lo: wp.float32, hi: wp.float32):
+    # signed distance of L to the interval [lo, hi]
+    return L - wp.clamp(L, lo, hi)
+
+
+@wp.kernel
+def _project(X: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
+             lo: wp.array(dtype=wp.float32), hi: wp.array(dtype=wp.float32), w: wp.array(dtype=wp.float32),
+             omega: wp.float32, Y: wp.array(dtype=wp.vec3)):
+    # one Jacobi sweep with averaging: Y_i = X_i + omega * mean_k delta_k
+    i = wp.tid()
+    xi = X[i]
+    acc = wp.vec3(0.0, 0.0, 0.0)
+    k0 = rowptr[i]
+    k1 = rowptr[i + 1]
+    for k in range(k0, k1):
+        d = X[nbr[k]] - xi
+        L = wp.length(d)
+        if L > 1.0e-20:
+            acc = acc + (0.5 * w[k] * _excess(L, lo[k], hi[k]) / L) * d
+    if k1 > k0:
+        xi = xi + (omega / wp.float32(k1 - k0)) * acc
+    Y[i] = xi
+
+
+@wp.kernel
+def _violation(X: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
+               lo: wp.array(dtype=wp.float32), hi: wp.array(dtype=wp.float32), out: wp.array(dtype=wp.float32)):
+    # out_i = max_k |excess_k| / lo_k over the constraints of vertex i
+    i = wp.tid()
+    xi = X[i]
+    m = wp.float32(0.0)
+    for k in range(rowptr[i], rowptr[i + 1]):
+        L = wp.length(X[nbr[k]] - xi)
+        m = wp.max(m, wp.abs(_excess(L, lo[k], hi[k])) / lo[k])
+    out[i] = m
+
+
+# ----------------------------------------------------------------------------- launcher
+
+
+@functools.lru_cache(maxsize=None)
+def _cl_kernels(index: int, wg: int) -> dict:
+    import pyopencl as cl
+
+    prg = opencl_program(index, "unfold.cl", MAX_WG=wg)
+    return {name: cl.Kernel(prg, name) for name in ("centroid", "ascent", "project", "violation")}
+
+
+def _csr_i32(rowptr, idx, n: int, what: str):
+    rowptr = np.ascontiguousarray(rowptr, dtype=np.int64)
+    idx = np.ascontiguousarray(idx, dtype=np.int64)
+    if rowptr.shape != (n + 1,) or rowptr[0] != 0 or np.any(np.diff(rowptr) < 0) or rowptr[-1] != len(idx):
+        raise ValueError(f"{what}: rowptr must be a non-decreasing ({n + 1},) array from 0 to {len(idx)}")
+    if len(idx) and (idx.min() < 0 or idx.max() >= n):
+        raise ValueError(f"{what}: column indices out of range [0, {n})")
+    if len(idx) >= 2**31:
+        raise ValueError(f"{what}: too many entries for int32 indices ({len(idx)})")
+    return rowptr.astype(np.int32), idx.astype(np.int32)
+
+
+def _f32(a, shape, what: str) -> np.ndarray:
+    a = np.asarray(a)
+    if a.shape != shape:
+        raise ValueError(f"{what} must have shape {shape}, got {a.shape}")
+    if a.dtype.kind not in "fiu" or a.dtype == np.bool_:
+        raise ValueError(f"{what} must be real, got dtype {a.dtype}")
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+class UnfoldKernel:
+    """A variance-unfolding problem resident on one device; see the module docstring.
+
+    Parameters
+    ----------
+    X : (n, 3) array_like
+        Start positions (copied to the device as float32).
+    A : (n, n) scipy.sparse matrix
+        The quadratic term of the objective (symmetric; any sparsity).
+    B : (n, 3) array_like or None
+        The linear term (zero when None).
+    rowptr, nbr : (n + 1,), (K,) int
+        Symmetric CSR of the distance constraints: row ``i`` lists every
+        constraint touching vertex ``i`` (each pair appears in both rows).
+    lo, hi, w : (K,) float
+        Per entry of ``nbr``: the interval ``[lo, hi]`` the distance must lie
+        in (``lo > 0``; ``hi`` may be ``inf``) and the stiffness in ``(0, 1]``.
+    device : None or str
+        ``"cpu"`` / ``"cuda[:i]"`` (Warp) or ``"opencl[:i]"``.
+    tuning : UnfoldTuning, optional
+
+    Notes
+    -----
+    Buffers are double-buffered on the device: each launch reads one and
+    writes the other, so a step or sweep never reads a half-updated vertex.
+    """
+
+    def __init__(self, X, A, B, rowptr, nbr, lo, hi, w, *, device=None, tuning: UnfoldTuning | None = None):
+        import scipy.sparse as sp
+
+        self.tuning = tuning or UnfoldTuning()
+        self.device = dev = resolve_device(device)
+        X = np.asarray(X)
+        if X.ndim != 2 or X.shape[1] != 3:
+            raise ValueError(f"X must be (n, 3), got shape {X.shape}")
+        X = _f32(X, X.shape, "X")
+        n = self.n = X.shape[0]
+        if n < 1:
+            raise ValueError("X must hold at least one vertex")
+        if not np.all(np.isfinite(X)):
+            raise ValueError("X contains NaN/inf")
+        if not sp.issparse(A) or A.shape != (n, n):
+            raise ValueError(f"A must be a scipy.sparse ({n}, {n}) matrix, got {type(A).__name__} {getattr(A, 'shape', None)}")
+        A = sp.csr_matrix(A)
+        A.sort_indices()
+        if not np.all(np.isfinite(A.data)):
+            raise ValueError("A contains NaN/inf")
+        arp, acol = _csr_i32(A.indptr, A.indices, n, "A")
+        aval = A.data.astype(np.float32)
+        B = np.zeros((n, 3), np.float32) if B is None else _f32(B, (n, 3), "B")
+        if not np.all(np.isfinite(B)):
+            raise ValueError("B contains NaN/inf")
+        crp, cnbr = _csr_i32(rowptr, nbr, n, "constraints")
+        K = len(cnbr)
+        lo, hi, w = (_f32(v, (K,), name) for v, name in ((lo, "lo"), (hi, "hi"), (w, "w")))
+        if K and (not np.all(np.isfinite(lo)) or lo.min() <= 0):
+            raise ValueError("lo must be finite and > 0 (drop zero-length constraints)")
+        if K and (np.any(np.isnan(hi)) or np.any(hi < lo)):
+            raise ValueError("hi must be >= lo (inf allowed)")
+        if K and (not np.all(np.isfinite(w)) or w.min() <= 0 or w.max() > 1):
+            raise ValueError("stiffness w must lie in (0, 1]")
+        hi = np.minimum(hi, np.float32(3.0e38))
+        self.K = K
+        if dev.is_warp:
+            d = dev.warp_name
+            self._X = [wp.array(X, dtype=wp.vec3, device=d), wp.empty(n, dtype=wp.vec3, device=d)]
+            self._c = wp.zeros(1, dtype=wp.vec3, device=d)
+            self._A = [wp.array(v, device=d) for v in (arp, acol, aval)]
+            self._B = wp.array(B, dtype=wp.vec3, device=d)
+            self._C = [wp.array(v, device=d) for v in (crp, cnbr, lo, hi, w)]
+            self._viol = wp.empty(n, dtype=wp.float32, device=d)
+        else:
+            import pyopencl as cl
+
+            ctx, self._queue, cdev = opencl_context(dev.index)
+            self._wg = 1 << (int(min(self.tuning.block_dim, cdev.max_work_group_size)).bit_length() - 1)
+            self._k = _cl_kernels(dev.index, self._wg)
+            mf = cl.mem_flags
+
+            def buf(a, flags=mf.READ_ONLY):
+                a = np.ascontiguousarray(a)
+                return cl.Buffer(ctx, flags | mf.COPY_HOST_PTR, hostbuf=a if a.size else np.zeros(1, a.dtype))
+
+            self._X = [buf(X, mf.READ_WRITE), cl.Buffer(ctx, mf.READ_WRITE, size=max(X.nbytes, 4))]
+            self._c = cl.Buffer(ctx, mf.READ_WRITE, size=16)
+            self._A = [buf(v) for v in (arp, acol, aval)]
+            self._B = buf(B)
+            self._C = [buf(v) for v in (crp, cnbr, lo, hi, w)]
+            self._viol = cl.Buffer(ctx, mf.READ_WRITE, size=4 * n)
+
+    def _swap(self):
+        self._X.reverse()
+
+    def step(self, eta: float, a: float) -> None:
+        """One ascent step ``X <- X + eta (a (X - c) - A X + B)`` (``c`` recomputed first)."""
+        dev, n = self.device, self.n
+        if dev.is_warp:
+            d = dev.warp_name
+            wp.launch_tiled(_centroid, dim=[1], inputs=[self._X[0], self._c], block_dim=self.tuning.block_dim, device=d)
+            wp.launch(_ascent, dim=n, inputs=[self._X[0], self._c, *self._A, self._B, float(a), float(eta), self._X[1]],
+                      device=d)
+        else:
+            q, k = self._queue, self._k
+            k["centroid"](q, (self._wg,), (self._wg,), self._X[0], self._c, np.int32(n))
+            k["ascent"](q, (n,), None, self._X[0], self._c, *self._A, self._B, np.float32(a), np.float32(eta),
+                        self._X[1], np.int32(n))
+        self._swap()
+
+    def project(self, sweeps: int, omega: float) -> None:
+        """``sweeps`` Jacobi sweeps of the constraint projection with relaxation ``omega``."""
+        dev, n = self.device, self.n
+        for _ in range(int(sweeps)):
+            if dev.is_warp:
+                wp.launch(_project, dim=n, inputs=[self._X[0], *self._C, float(omega), self._X[1]],
+                          device=dev.warp_name)
+            else:
+                self._k["project"](self._queue, (n,), None, self._X[0], *self._C, np.float32(omega), self._X[1],
+                                   np.int32(n))
+            self._swap()
+
+    def violation(self) -> float:
+        """Largest relative constraint violation ``|excess| / lo`` (0 without constraints)."""
+        if self.K == 0:
+            return 0.0
+        dev, n = self.device, self.n
+        if dev.is_warp:
+            wp.launch(_violation, dim=n, inputs=[self._X[0], *self._C[:4], self._viol], device=dev.warp_name)
+            return float(self._viol.numpy().max())
+        import pyopencl as cl
+
+        self._k["violation"](self._queue, (n,), None, self._X[0], *self._C[:4], self._viol, np.int32(n))
+        out = np.empty(n, np.float32)
+        cl.enqueue_copy(self._queue, out, self._viol)
+        self._queue.finish()
+        return float(out.max())
+
+    def project_until(self, tol: float, max_sweeps: int, omega: float) -> tuple[int, float]:
+        """Sweep until the violation is ``<= tol`` or ``max_sweeps`` sweeps ran.
+
+        Returns
+        -------
+        sweeps : int
+            Sweeps run (a multiple of ``tuning.check_every`` unless capped).
+        violation : float
+            The violation at return.
+        """
+        done, v = 0, self.violation()
+        while v > tol and done < max_sweeps:
+            s = min(self.tuning.check_every, max_sweeps - done)
+            self.project(s, omega)
+            done += s
+            v = self.violation()
+        return done, v
+
+    def positions(self) -> np.ndarray:
+        """The current positions, ``(n, 3) float64`` (synchronises)."""
+        if self.device.is_warp:
+            return self._X[0].numpy().astype(np.float64)
+        import pyopencl as cl
+
+        out = np.empty((self.n, 3), np.float32)
+        cl.enqueue_copy(self._queue, out, self._X[0])
+        self._queue.finish()
+        return out.astype(np.float64)
