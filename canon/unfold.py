@@ -50,6 +50,8 @@ __all__ = [
     "lle_weights",
     "lle_penalty",
     "pair_spread_matrix",
+    "normalise_rms",
+    "edge_scale",
     "host_step",
     "host_sweep",
     "unfold",
@@ -230,6 +232,25 @@ def pair_spread_matrix(pairs: np.ndarray, weights: np.ndarray, n: int) -> sp.csr
     Wm = sp.coo_matrix((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
     Lp = sp.diags(np.asarray(Wm.sum(axis=1)).ravel()) - Wm
     return (-2.0 * Lp).tocsr()
+
+
+def normalise_rms(V: np.ndarray):
+    """``(V - c) / r`` and ``r``, the RMS radius about the centroid ``c``; ValueError if all vertices coincide."""
+    c = V.mean(axis=0)
+    r = float(np.sqrt(np.mean(np.sum((V - c) ** 2, axis=1))))
+    if not r > 0:
+        raise ValueError("all vertices coincide: nothing to unfold")
+    return (V - c) / r, r
+
+
+def edge_scale(X, E, L0) -> float:
+    """Least-squares scale ``s`` matching ``s |x_i - x_j|`` to the rest lengths (undoes the spread's dilation).
+
+    The Jacobi sweeps remove a uniform dilation only slowly (it is their
+    slowest mode), so it is removed exactly here before the refinement.
+    """
+    L = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
+    return float((L @ L0) / (L @ L)) if (L @ L) > 0 else 1.0
 
 
 # ----------------------------------------------------------------------------- host path (numpy reference)

@@ -45,28 +45,11 @@ import numpy as np
 
 from ..mesh import Mesh
 from ..registry import register
-from ..unfold import DistanceConstraints, edge_constraints, lle_penalty, lle_weights, two_ring_pairs, unfold
+from ..unfold import (DistanceConstraints, edge_constraints, edge_scale, lle_penalty, lle_weights, normalise_rms,
+                      two_ring_pairs, unfold)
 from ..unfold_global import distance_local_global
 
 __all__ = ["liu_form"]
-
-
-def _normalised(V: np.ndarray):
-    c = V.mean(axis=0)
-    r = float(np.sqrt(np.mean(np.sum((V - c) ** 2, axis=1))))
-    if not r > 0:
-        raise ValueError("all vertices coincide: nothing to unfold")
-    return (V - c) / r, r
-
-
-def _edge_scale(X, E, L0) -> float:
-    """Least-squares scale ``s`` matching ``s |x_i - x_j|`` to the rest lengths (undoes the spread's dilation).
-
-    The Jacobi sweeps remove a uniform dilation only slowly (it is their
-    slowest mode), so it is removed exactly here before the refinement.
-    """
-    L = np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1)
-    return float((L @ L0) / (L @ L)) if (L @ L) > 0 else 1.0
 
 
 def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = True, global_iterations: int = 30,
@@ -85,7 +68,7 @@ def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = T
         raise ValueError(f"alpha must be >= 0, got {alpha}")
     if not 0 <= kappa < 1:
         raise ValueError(f"kappa must lie in [0, 1), got {kappa}")
-    X, r = _normalised(np.asarray(V, dtype=np.float64))
+    X, r = normalise_rms(np.asarray(V, dtype=np.float64))
     n = len(X)
     cons = edge_constraints(X, F)
     if two_ring:
@@ -98,7 +81,7 @@ def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = T
     # large-scale stage on the edges only: an inactive lower bound gives no restoring force, so with
     # the spread term it would grow without limit
     X = distance_local_global(X, E, L0, np.ones(len(L0)), Q=Q, kappa=kappa, iterations=global_iterations)
-    X = X * _edge_scale(X, E, L0)
+    X = X * edge_scale(X, E, L0)
     if Q is not None:
         # explicit ascent is stable while eta * ||A|| stays below about 1
         eta = min(eta, 0.5 / max(float(abs(Q).sum(axis=1).max()), 1e-300))

@@ -34,9 +34,8 @@ import numpy as np
 
 from ..mesh import Mesh
 from ..registry import register
-from ..unfold import DistanceConstraints, bending_pairs, edge_constraints, unfold
+from ..unfold import DistanceConstraints, bending_pairs, edge_constraints, edge_scale, normalise_rms, unfold
 from ..unfold_global import arap_local_global
-from .liu import _edge_scale, _normalised
 
 __all__ = ["yusuf_form"]
 
@@ -57,7 +56,7 @@ def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending
         raise ValueError(f"kappa must lie in [0, 1), got {kappa}")
     if not 0 < bending <= 1:
         raise ValueError(f"bending must lie in (0, 1], got {bending}")
-    X, r = _normalised(np.asarray(V, dtype=np.float64))
+    X, r = normalise_rms(np.asarray(V, dtype=np.float64))
     Vn = X.copy()
     edges = edge_constraints(Vn, F)
     cons = edges
@@ -66,7 +65,7 @@ def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending
         lp = np.linalg.norm(Vn[P[:, 1]] - Vn[P[:, 0]], axis=1)
         cons = DistanceConstraints.concat(edges, DistanceConstraints.from_lengths(P, lp, stiffness=bending))
     X = arap_local_global(Vn, F, kappa=kappa, iterations=global_iterations)
-    X = X * _edge_scale(X, edges.pairs, edges.lo)
+    X = X * edge_scale(X, edges.pairs, edges.lo)
     res = unfold(X, cons, a=1.0, eta=eta, iterations=iterations, tol=tol, max_polish=max_polish,
                  device=device, tuning=tuning)
     return (res.X - res.X.mean(axis=0)) * r, res

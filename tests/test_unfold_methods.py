@@ -1,0 +1,57 @@
+"""The liu and yusuf rows: finite forms with the input's faces, edge lengths kept, pose residual reduced."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from canonforms.canon import METHODS, canonical_form
+from canonforms.canon.quality import edge_length_distortion, pose_residual
+from canonforms.retrieval.synthetic import generate_model
+
+
+@pytest.fixture(scope="module")
+def pair():
+    # two poses of one subject (shared connectivity), 1,000 vertices to keep the test short
+    return [generate_model("humanoid", 0, p, n_vertices=1000) for p in (0, 1)]
+
+
+def test_registered_in_paper_order():
+    keys = list(METHODS)
+    assert "yusuf" in keys and "liu" in keys and keys.index("yusuf") < keys.index("liu")
+
+
+@pytest.mark.parametrize("method", ["yusuf", "liu"])
+def test_form_pose_and_edges(pair, method):
+    m0, m1 = pair
+    f0, f1 = canonical_form(m0, method), canonical_form(m1, method)
+    for m, f in ((m0, f0), (m1, f1)):
+        assert np.array_equal(f.faces, m.faces) and np.all(np.isfinite(f.vertices))
+        # edge lengths kept on average to 15 % (the projection stops at its sweep cap on articulated shapes)
+        assert edge_length_distortion(m, f)["mean"] < 0.15
+    # the pose is (largely) taken out: the two forms are closer than the two inputs
+    assert pose_residual(f0, f1) < 0.5 * pose_residual(m0, m1)
+
+
+def test_yusuf_topo_noise_is_finite():
+    m = generate_model("quadruped", 1, 2, n_vertices=1000, variant="topo_noise")
+    f = canonical_form(m, "yusuf")
+    assert np.array_equal(f.faces, m.faces) and np.all(np.isfinite(f.vertices))
+
+
+def test_opencl_matches_cpu_form(pair):
+    from conftest import BACKENDS
+
+    cl = [b for b in BACKENDS if b.startswith("opencl")]
+    if not cl:
+        pytest.skip("no OpenCL device")
+    a = canonical_form(pair[0], "yusuf", device="cpu").vertices
+    b = canonical_form(pair[0], "yusuf", device=cl[0]).vertices
+    assert pose_residual(a, b) < 1e-2
+
+
+def test_bad_params(pair):
+    with pytest.raises(ValueError, match="kappa"):
+        canonical_form(pair[0], "liu", kappa=1.5)
+    with pytest.raises(ValueError, match="bending"):
+        canonical_form(pair[0], "yusuf", bending=0.0)
