@@ -1,0 +1,85 @@
+"""Run liu and yusuf over the built-in synthetic set (and yusuf over topo_noise): finiteness, faces, edge lengths, pose residual.
+
+    python bench/report_unfold.py [--device cpu] [--out bench/results/report_unfold_cpu.md]
+
+Pose residual: same-subject pairs (poses 0 and 1, shared connectivity,
+``generate_model(..., remesh=False)``) of every class, next to classic MDS and
+the input.  topo_noise models are re-meshed (no shared connectivity), so they
+get no pose residual: only finiteness, faces and edge lengths.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from canonforms.canon import canonical_form
+from canonforms.canon.quality import edge_length_distortion, pose_residual
+from canonforms.retrieval import load_dataset
+from canonforms.retrieval.synthetic import generate_model
+
+
+def _cpu():
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor()
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    out = Path(args.out or f"bench/results/report_unfold_{args.device.replace(':', '')}.md")
+    rows, summary = [], {}
+    for variant, methods in ((None, ("yusuf", "liu")), ("topo_noise", ("yusuf",))):
+        ds = load_dataset("synthetic", variant=variant, progress=False)
+        for meth in methods:
+            dist, bad, t = [], [], []
+            for m in tqdm(ds.meshes, desc=f"{meth} {variant or 'clean'}"):
+                t0 = time.perf_counter()
+                try:
+                    f = canonical_form(m, meth, device=args.device)
+                except Exception as exc:  # recorded, not fatal
+                    bad.append(f"{m.name}: {exc}")
+                    continue
+                t.append(time.perf_counter() - t0)
+                if not (np.array_equal(f.faces, m.faces) and np.all(np.isfinite(f.vertices))):
+                    bad.append(f"{m.name}: not finite or faces changed")
+                dist.append(edge_length_distortion(m, f)["mean"])
+            summary[f"{meth}/{variant or 'clean'}"] = dict(n=len(ds.meshes), failures=bad, edge_mean=float(np.mean(dist)),
+                                                          edge_max_of_means=float(np.max(dist)), sec_median=float(np.median(t)))
+    classes = sorted(set(load_dataset("synthetic", progress=False).labels))
+    for cls in tqdm(classes, desc="pose pairs"):
+        a, b = generate_model(cls, 0, 0), generate_model(cls, 0, 1)
+        r = dict(cls=cls, input=pose_residual(a, b))
+        for meth in ("classic_mds", "yusuf", "liu"):
+            r[meth] = pose_residual(canonical_form(a, meth, device=args.device).vertices,
+                                    canonical_form(b, meth, device=args.device).vertices)
+        rows.append(r)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lines = [f"# liu / yusuf over the synthetic set ({time.strftime('%Y-%m-%d', time.gmtime())})", "",
+             f"device {args.device}; CPU {_cpu()}; command `python bench/report_unfold.py --device {args.device}`", "",
+             "| method / variant | meshes | failures | mean edge distortion | worst mesh | median s |", "|---|---|---|---|---|---|"]
+    for k, v in summary.items():
+        lines.append(f"| {k} | {v['n']} | {len(v['failures'])} | {v['edge_mean']:.3f} | {v['edge_max_of_means']:.3f} | {v['sec_median']:.2f} |")
+    lines += ["", "Pose residual of same-subject pairs (poses 0, 1; shared connectivity):", "",
+              "| class | input | classic_mds | yusuf | liu |", "|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['cls']} | {r['input']:.3f} | {r['classic_mds']:.3f} | {r['yusuf']:.3f} | {r['liu']:.3f} |")
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in ("input", "classic_mds", "yusuf", "liu")}
+    lines.append(f"| **mean** | {mean['input']:.3f} | {mean['classic_mds']:.3f} | {mean['yusuf']:.3f} | {mean['liu']:.3f} |")
+    out.write_text("\n".join(lines) + "\n")
+    out.with_suffix(".json").write_text(json.dumps(dict(summary=summary, pose=rows, mean=mean), indent=1))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
