@@ -16,10 +16,9 @@ The two canonical-form rows built on it (:mod:`canonforms.canon.methods.liu`,
 :mod:`canonforms.canon.methods.yusuf`) differ only in the constraints and in
 ``A``.  This module builds those pieces: mesh edge constraints, 2-ring
 constraints, bending pairs, locally-linear-embedding (LLE) weights and the
-quadratic LLE penalty; and :func:`unfold` runs the loop on the host (float64
-numpy/scipy, the faster path on a CPU, see
-:class:`~canonforms.kernels.unfold.UnfoldTuning`) or on a device (float32
-kernels).  Both paths run the same arithmetic in the same order; results agree
+quadratic LLE penalty; and :func:`unfold` runs the loop on a device (float32
+kernels; Warp CPU, CUDA or OpenCL) or, on request, on the host (float64
+numpy/scipy, ``UnfoldTuning(host_on_cpu=True)``; the tests' reference).  Both paths run the same arithmetic in the same order; results agree
 to float32 rounding (grown by the iterations).
 
 Notes
@@ -283,12 +282,12 @@ class _HostProjector:
 
     def sweep(self, X: np.ndarray, omega: float) -> np.ndarray:
         c = self.c
-        d = X[c.pairs[:, 1]] - X[c.pairs[:, 0]]
+        d = X[c.pairs[:, 1]]
+        d -= X[c.pairs[:, 0]]
         L = np.sqrt(np.einsum("ij,ij->i", d, d))
-        ok = L > _MIN_LENGTH
-        f = np.zeros_like(L)
-        f[ok] = 0.5 * c.w[ok] * (L[ok] - np.clip(L[ok], c.lo[ok], c.hi[ok])) / L[ok]
-        return X + omega * (self.inc @ (f[:, None] * d)) * self.inv_count
+        f = np.where(L > _MIN_LENGTH, 0.5 * c.w * (L - np.minimum(np.maximum(L, c.lo), c.hi)) / np.maximum(L, _MIN_LENGTH), 0.0)
+        d *= f[:, None]
+        return X + omega * (self.inc @ d) * self.inv_count
 
     def violation(self, X: np.ndarray) -> float:
         return float(self.c.violation(X).max()) if len(self.c.pairs) else 0.0

@@ -156,20 +156,19 @@ def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30
     X = (V if X0 is None else np.asarray(X0, dtype=np.float64)).copy()
     X -= X.mean(axis=0)
     dV = V[i] - V[j]
+    ne = len(E)
+    both = sp.csr_matrix((np.ones(2 * ne), (np.r_[i, j], np.r_[np.arange(ne), np.arange(ne)])), shape=(n, ne))
+    signed = sp.csr_matrix((np.r_[np.ones(ne), -np.ones(ne)], (np.r_[i, j], np.r_[np.arange(ne), np.arange(ne)])),
+                           shape=(n, ne))
     for _ in range(int(iterations)):
         dX = X[i] - X[j]
         P = w[:, None, None] * dX[:, :, None] * dV[:, None, :]  # (e, 3, 3)
-        C = np.zeros((n, 3, 3))
-        np.add.at(C, i, P)
-        np.add.at(C, j, P)
+        C = np.asarray(both @ P.reshape(ne, 9)).reshape(n, 3, 3)
         U, _, Wt = np.linalg.svd(C)
         flip = np.linalg.det(U @ Wt) < 0
         U[flip, :, 2] *= -1
         R = U @ Wt
         be = w[:, None] * np.einsum("eab,eb->ea", 0.5 * (R[i] + R[j]), dV)
-        b = np.zeros((n, 3))
-        np.add.at(b, i, be)
-        np.add.at(b, j, -be)
-        X = lu.solve(b)
+        X = lu.solve(np.asarray(signed @ be))
         X -= X.mean(axis=0)
     return X

@@ -61,13 +61,14 @@ class UnfoldTuning:
         ``n`` floats back to the host).
     host_on_cpu : bool
         For ``device="cpu"``, run the vectorised float64 numpy/scipy host path
-        of :mod:`canonforms.canon.unfold` instead of the single-threaded Warp
-        CPU kernels (the same algorithm; the kernels stay tested on the CPU).
+        of :mod:`canonforms.canon.unfold` instead of the Warp CPU kernels (the
+        same algorithm).  Off by default: the compiled single-threaded Warp
+        sweep beats the numpy one (docs/perf_unfold.md).
     """
 
     block_dim: int = 256
     check_every: int = 16
-    host_on_cpu: bool = True
+    host_on_cpu: bool = False
 
     def __post_init__(self):
         if self.block_dim < 1 or self.block_dim & (self.block_dim - 1):

@@ -13,7 +13,7 @@ from canonforms.kernels.unfold import UnfoldKernel, UnfoldTuning
 
 #: float32 kernels against float64 numpy, relative to the coordinates' magnitude
 F32 = 2e-6
-WARP_KERNEL = UnfoldTuning(host_on_cpu=False)  # the Warp CPU kernels themselves, not the host path
+WARP_KERNEL = UnfoldTuning(host_on_cpu=False)  # the Warp CPU kernels themselves (explicit: not the host path)
 
 
 def _strip(k=15, fold=0.0):
@@ -124,7 +124,7 @@ def test_variance_matches_sdp(device):
 def test_host_path_equals_kernel_path():
     V, F = _strip(fold=2.0)
     c = edge_constraints(V, F)
-    a = unfold(V, c, iterations=40, tol=1e-3, device="cpu").X
+    a = unfold(V, c, iterations=40, tol=1e-3, device="cpu", tuning=UnfoldTuning(host_on_cpu=True)).X
     b = unfold(V, c, iterations=40, tol=1e-3, device="cpu", tuning=WARP_KERNEL).X
     assert np.abs(a - b).max() < 1e-3 * np.abs(a).max()
 
