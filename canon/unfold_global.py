@@ -37,7 +37,60 @@ import scipy.sparse.linalg as spla
 from .operators import cotan_laplacian
 from .quality import unique_edges
 
-__all__ = ["fiedler_value", "distance_local_global", "arap_local_global"]
+__all__ = ["fiedler_value", "best_rotations", "distance_local_global", "arap_local_global"]
+
+#: squarings of the shifted Horn matrix: the power ``2**_SQUARINGS`` it is raised to
+_SQUARINGS = 8
+
+
+def best_rotations(S: np.ndarray, q0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations ``R_i`` maximising ``tr(R_i^T S_i)`` (the ARAP local step), by Horn's quaternion method.
+
+    Horn (1987): the unit quaternion of the best rotation is the top
+    eigenvector of a symmetric 4 x 4 matrix ``N(S)``.  It is found by raising
+    ``N + sigma I`` (``sigma = 2 ||S||_F`` makes it positive semi-definite,
+    so the top eigenvalue dominates) to the power ``2**8`` by repeated
+    squaring with renormalisation, applied to a start quaternion: vectorised
+    over all vertices, and always a proper rotation (no reflection case).
+    Where the two top eigenvalues of ``N`` nearly coincide (the rotation is
+    then nearly undetermined), the result leans toward the start ``q0``.
+
+    Parameters
+    ----------
+    S : (n, 3, 3) float64
+        ``S_i = sum_j w_ij (x_i - x_j)(v_i - v_j)^T`` (current times rest).
+    q0 : (n, 4) float64, optional
+        Start quaternions ``(w, x, y, z)`` (default the identity), e.g. the
+        previous local step's.
+
+    Returns
+    -------
+    R : (n, 3, 3) float64
+    q : (n, 4) float64
+        Unit quaternions of ``R``.
+    """
+    M = np.swapaxes(S, 1, 2)  # Horn's sums are rest times current
+    (xx, xy, xz), (yx, yy, yz), (zx, zy, zz) = ((M[:, a, 0], M[:, a, 1], M[:, a, 2]) for a in range(3))
+    N = np.stack([np.stack([xx + yy + zz, yz - zy, zx - xz, xy - yx], -1),
+                  np.stack([yz - zy, xx - yy - zz, xy + yx, zx + xz], -1),
+                  np.stack([zx - xz, xy + yx, -xx + yy - zz, yz + zy], -1),
+                  np.stack([xy - yx, zx + xz, yz + zy, -xx - yy + zz], -1)], -2)
+    sigma = 2.0 * np.sqrt(np.sum(S * S, axis=(1, 2)))
+    Bm = N + sigma[:, None, None] * np.eye(4)[None]
+    for _ in range(_SQUARINGS):
+        Bm = Bm @ Bm
+        Bm /= np.maximum(np.abs(Bm).max(axis=(1, 2), keepdims=True), 1e-300)
+    if q0 is None:
+        q0 = np.tile([1.0, 0.0, 0.0, 0.0], (len(S), 1))
+    # a small generic component: q0 exactly orthogonal to the top eigenvector would stay there
+    q = np.einsum("nab,nb->na", Bm, q0 + 1e-3 * np.array([0.5, 0.3, 0.2, 0.1]))
+    nq = np.linalg.norm(q, axis=1, keepdims=True)
+    q = np.where(nq > 0, q / np.where(nq > 0, nq, 1.0), np.array([1.0, 0.0, 0.0, 0.0]))
+    w, x, y, z = q.T
+    R = np.stack([np.stack([w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                  np.stack([2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)], -1),
+                  np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z], -1)], -2)
+    return R, q
 
 
 def fiedler_value(S: sp.spmatrix) -> float:
@@ -125,8 +178,8 @@ def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30
     ``E_arap = 1/2 sum_i sum_{j in N(i)} w_ij |(x_i - x_j) - R_i (v_i - v_j)|^2``
     with cotangent weights ``w_ij`` (the linear finite-element stiffness of
     the rest surface; negative weights of obtuse triangles are clamped to 0,
-    which keeps the system PSD), rotations ``R_i`` from the SVD of the
-    1-ring covariance (reflections excluded).
+    which keeps the system PSD), rotations ``R_i`` of the 1-ring covariance
+    by :func:`best_rotations` (warm-started from the previous step).
 
     Parameters
     ----------
@@ -156,6 +209,7 @@ def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30
     X = (V if X0 is None else np.asarray(X0, dtype=np.float64)).copy()
     X -= X.mean(axis=0)
     dV = V[i] - V[j]
+    q = None
     ne = len(E)
     both = sp.csr_matrix((np.ones(2 * ne), (np.r_[i, j], np.r_[np.arange(ne), np.arange(ne)])), shape=(n, ne))
     signed = sp.csr_matrix((np.r_[np.ones(ne), -np.ones(ne)], (np.r_[i, j], np.r_[np.arange(ne), np.arange(ne)])),
@@ -164,10 +218,7 @@ def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30
         dX = X[i] - X[j]
         P = w[:, None, None] * dX[:, :, None] * dV[:, None, :]  # (e, 3, 3)
         C = np.asarray(both @ P.reshape(ne, 9)).reshape(n, 3, 3)
-        U, _, Wt = np.linalg.svd(C)
-        flip = np.linalg.det(U @ Wt) < 0
-        U[flip, :, 2] *= -1
-        R = U @ Wt
+        R, q = best_rotations(C, q)
         be = w[:, None] * np.einsum("eab,eb->ea", 0.5 * (R[i] + R[j]), dV)
         X = lu.solve(np.asarray(signed @ be))
         X -= X.mean(axis=0)

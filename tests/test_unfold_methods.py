@@ -55,3 +55,18 @@ def test_bad_params(pair):
         canonical_form(pair[0], "liu", kappa=1.5)
     with pytest.raises(ValueError, match="bending"):
         canonical_form(pair[0], "yusuf", bending=0.0)
+
+
+def test_best_rotations_match_svd(rng):
+    from canonforms.canon.unfold_global import best_rotations
+    from scipy.spatial.transform import Rotation
+
+    Rt = Rotation.random(500, random_state=1).as_matrix()
+    # 1-ring-like covariances: a rotated positive diagonal (one axis small: a nearly flat ring) plus noise
+    D = np.diag([1.0, 0.7, 0.05])
+    S = Rt @ D + 0.05 * rng.standard_normal((500, 3, 3))
+    U, _, Wt = np.linalg.svd(S)
+    U[np.linalg.det(U @ Wt) < 0, :, 2] *= -1
+    R, q = best_rotations(S)
+    assert np.abs(R - U @ Wt).max() < 1e-6
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
