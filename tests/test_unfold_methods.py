@@ -70,3 +70,14 @@ def test_best_rotations_match_svd(rng):
     R, q = best_rotations(S)
     assert np.abs(R - U @ Wt).max() < 1e-6
     assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
+
+
+@pytest.mark.parametrize("method", ["yusuf", "liu"])
+def test_disconnected_mesh_raises(method):
+    from canonforms.canon import Mesh
+    from canonforms.canon.meshops import icosphere
+
+    V, F = icosphere(1)
+    two = Mesh(np.vstack([V, V + 3.0]), np.vstack([F, F + len(V)]))
+    with pytest.raises(ValueError, match="disconnected"):
+        canonical_form(two, method)

@@ -12,31 +12,40 @@ semidefinite programme, which does not scale past a few hundred vertices
 Here it is solved in 3-D coordinates in two stages:
 
 1. **large-scale unfolding** (host, :func:`canonforms.canon.unfold_global.distance_local_global`):
-   projective dynamics for the distance constraints (local step: each pair's
-   target vector of its rest length; global step: one prefactored sparse
-   solve) with the spread ``mu sum_i |x_i - c|^2``, ``mu = kappa *
-   lambda_2``, and the LLE penalty ``alpha |(I - W) X|^2`` in the global
-   matrix;
-   then the uniform scale that best restores the edge lengths;
+   projective dynamics for the edge-length constraints (local step: each
+   edge's target vector of its rest length along its current direction;
+   global step: one prefactored sparse solve) with the spread
+   ``mu sum_i |x_i - c|^2``, ``mu = kappa * lambda_2``, and the LLE penalty
+   ``alpha |(I - W) X|^2`` in the global matrix; then the uniform scale that
+   best restores the edge lengths;
 2. **projected-gradient refinement** (the kernel,
-   :func:`canonforms.canon.unfold.unfold`): ascent on
-   ``variance - alpha |(I - W) X|^2``, then Jacobi projection onto the
-   constraints until the largest relative violation is ``<= tol``.
+   :func:`canonforms.canon.unfold.unfold`): ``iterations`` ascent steps on
+   ``variance - alpha |(I - W) X|^2`` (none by default), then Jacobi
+   projection onto the edge equalities and the 2-ring lower bounds until the
+   largest relative violation is ``<= tol`` or ``max_polish`` sweeps ran.
 
-Constraints beyond the 1-ring: every pair of vertices two edges apart may
-not come closer than it is on the input (a lower bound, not an equality).
-A triangle fan can fold flat onto itself without changing any edge length
-(the dihedral angle at an edge is free), which is how edge-only MVU in
-coordinates "unfolds" a surface by crumpling it; folding shortens the 2-ring
-distances across the fold, unfolding lengthens them, so the lower bound
-forbids exactly the folds.  (Equality on the 2-ring would fix every
-dihedral angle and with it the pose.)
+Constraints beyond the 1-ring (stage 2): every pair of vertices two edges
+apart may not come closer than it is on the input (a lower bound, not an
+equality).  A triangle fan can fold onto itself without changing any edge
+length (the dihedral angle at an edge is free), which is how edge-only
+constraint projection "repairs" stretched edges by crumpling; folding
+shortens the 2-ring distances across the fold, so the lower bound forbids
+exactly the folds.  (Equality on the 2-ring would fix every dihedral angle
+and with it the pose.)  Stage 1 leaves them out: an inactive lower bound
+has no restoring force, and with the spread term it would grow without limit.
 
-Departures from the paper, all stated: coordinates instead of an SDP (no
-3-D projection of a high-dimensional solution: edge lengths are kept in 3-D
-itself to ``tol``); the 2-ring lower bounds; ``alpha``, ``kappa`` untuned
-defaults.  Needs no geodesics.  A disconnected mesh raises ``ValueError``
-(the spread would separate the components without bound).
+Edge lengths are kept approximately, not exactly: a closed triangulated
+surface is generically rigid in 3-D (Gluck 1975), so any unfolding of a
+closed mesh stretches some edges; ``kappa`` trades unfolding against edge
+distortion, and the projection of stage 2 usually ends at its sweep cap on
+articulated shapes.  The paper's SDP has the same trade hidden in its
+projection of a high-dimensional solution to 3-D.
+
+Departures from the paper, all stated: coordinates instead of an SDP; the
+2-ring lower bounds; ``alpha`` and ``kappa`` are untuned defaults.  Needs no
+geodesics; no random numbers (deterministic).  A mesh whose edge graph is
+disconnected raises ``ValueError`` (the spread would separate the components
+without bound).
 """
 
 from __future__ import annotations

@@ -23,9 +23,12 @@ surface, so the volumetric variant is not provided):
    the FE bending stiffness), until the largest relative violation is
    ``<= tol`` or ``max_polish`` sweeps ran.
 
-Works on any mesh whose edge graph is connected (non-manifold and
-non-watertight input included: the energy is a sum over edges); a
-disconnected mesh raises ``ValueError``.
+Edge lengths are kept approximately (a closed surface is rigid in 3-D, so
+unfolding must stretch some edges; ``kappa`` sets the trade, see
+:mod:`canonforms.canon.methods.liu`).  Works on any mesh whose edge graph is
+connected (non-manifold and non-watertight input included: the energy is a
+sum over edges); a disconnected mesh raises ``ValueError``.  No random
+numbers: deterministic.
 """
 
 from __future__ import annotations
