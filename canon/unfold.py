@@ -12,9 +12,11 @@ projected gradient ascent (the kernel of :mod:`canonforms.kernels.unfold`):
     then sweep until every constraint holds to ``tol`` (relative) or
     ``max_polish`` sweeps ran.
 
-The two canonical-form rows built on it (:mod:`canonforms.canon.methods.liu`,
-:mod:`canonforms.canon.methods.yusuf`) differ only in the constraints and in
-``A``.  This module builds those pieces: mesh edge constraints, 2-ring
+The two canonical-form rows (:mod:`canonforms.canon.methods.liu`,
+:mod:`canonforms.canon.methods.yusuf`) run it after a large-scale
+local/global stage (:mod:`canonforms.canon.unfold_global`: the sweeps alone
+cannot propagate the motion of a whole limb) and differ in the constraints
+and regularisers.  This module builds those pieces: mesh edge constraints, 2-ring
 constraints, bending pairs, locally-linear-embedding (LLE) weights and the
 quadratic LLE penalty; and :func:`unfold` runs the loop on a device (float32
 kernels; Warp CPU, CUDA or OpenCL) or, on request, on the host (float64
@@ -373,7 +375,7 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
     UnfoldResult
     """
     from ..kernels.device import resolve_device
-    from ..kernels.unfold import UnfoldKernel, UnfoldTuning
+    from ..kernels.unfold import UnfoldKernel, UnfoldTuning, warp_cpu_compiles
 
     tuning = tuning or UnfoldTuning()
     X = np.array(X0, dtype=np.float64)
@@ -391,7 +393,7 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
     A = sp.csr_matrix((n, n)) if A is None else sp.csr_matrix(A)
     dev = resolve_device(device)
     every = tuning.check_every
-    if dev.is_warp and dev.name == "cpu" and tuning.host_on_cpu:
+    if dev.is_warp and dev.name == "cpu" and (tuning.host_on_cpu or not warp_cpu_compiles()):
         proj = _HostProjector(constraints, n)
         Bh = None if B is None else np.asarray(B, dtype=np.float64)
         it, last = 0, _variance(X)

@@ -45,7 +45,13 @@ from .device import opencl_context, opencl_program, resolve_device, warp
 wp = warp()
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["UnfoldTuning", "UnfoldKernel"]
+__all__ = ["UnfoldTuning", "UnfoldKernel", "warp_cpu_compiles"]
+
+
+def warp_cpu_compiles() -> bool:
+    """Whether this Warp can build CPU kernels (a Warp build for GPU boxes may ship without its CPU compiler)."""
+    wp.init()
+    return bool(wp.is_cpu_available())
 
 
 @dataclass(frozen=True)
@@ -63,7 +69,9 @@ class UnfoldTuning:
         For ``device="cpu"``, run the vectorised float64 numpy/scipy host path
         of :mod:`canonforms.canon.unfold` instead of the Warp CPU kernels (the
         same algorithm).  Off by default: the compiled single-threaded Warp
-        sweep beats the numpy one (docs/perf_unfold.md).
+        sweep beats the numpy one (docs/perf_unfold.md).  Where Warp cannot
+        compile CPU kernels, ``device="cpu"`` uses the host path whatever
+        this says.
     """
 
     block_dim: int = 256

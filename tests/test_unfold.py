@@ -11,6 +11,8 @@ from canonforms.canon.unfold import (DistanceConstraints, bending_pairs, edge_co
                                      lle_penalty, lle_weights, pair_spread_matrix, two_ring_pairs, unfold)
 from canonforms.kernels.unfold import UnfoldKernel, UnfoldTuning
 
+from conftest import needs_warp_cpu
+
 #: float32 kernels against float64 numpy, relative to the coordinates' magnitude
 F32 = 2e-6
 WARP_KERNEL = UnfoldTuning(host_on_cpu=False)  # the Warp CPU kernels themselves (explicit: not the host path)
@@ -121,6 +123,7 @@ def test_variance_matches_sdp(device):
     assert _variance(r.X) == pytest.approx(sdp_var, rel=2e-3)
 
 
+@needs_warp_cpu
 def test_host_path_equals_kernel_path():
     V, F = _strip(fold=2.0)
     c = edge_constraints(V, F)
@@ -145,6 +148,7 @@ def test_constraint_builders():
 
 def test_bad_input():
     V, F = icosphere(1)
+    # (validation happens before any kernel is built: runs on a GPU box without Warp's CPU compiler too)
     c = edge_constraints(V, F)
     n = len(V)
     with pytest.raises(ValueError, match="NaN"):

@@ -9,6 +9,11 @@ from canonforms.canon import METHODS, canonical_form
 from canonforms.canon.quality import edge_length_distortion, pose_residual
 from canonforms.retrieval.synthetic import generate_model
 
+from conftest import BACKENDS, needs_warp_cpu
+
+#: the rows run on the first test backend (the Warp CPU here, CUDA on the GPU box)
+DEV = BACKENDS[0]
+
 
 @pytest.fixture(scope="module")
 def pair():
@@ -24,7 +29,7 @@ def test_registered_in_paper_order():
 @pytest.mark.parametrize("method", ["yusuf", "liu"])
 def test_form_pose_and_edges(pair, method):
     m0, m1 = pair
-    f0, f1 = canonical_form(m0, method), canonical_form(m1, method)
+    f0, f1 = canonical_form(m0, method, device=DEV), canonical_form(m1, method, device=DEV)
     for m, f in ((m0, f0), (m1, f1)):
         assert np.array_equal(f.faces, m.faces) and np.all(np.isfinite(f.vertices))
         # edge lengths kept on average to 15 % (the projection stops at its sweep cap on articulated shapes)
@@ -33,15 +38,23 @@ def test_form_pose_and_edges(pair, method):
     assert pose_residual(f0, f1) < 0.5 * pose_residual(m0, m1)
 
 
+@pytest.mark.parametrize("method", ["yusuf", "liu"])
+@pytest.mark.parametrize("cls,subject,pose", [("quadruped", 1, 2), ("octopus", 0, 1)])
+def test_sample_of_the_data_set(method, cls, subject, pose):
+    m = generate_model(cls, subject, pose, n_vertices=1000)
+    f = canonical_form(m, method, device=DEV)
+    assert np.array_equal(f.faces, m.faces) and np.all(np.isfinite(f.vertices))
+    assert edge_length_distortion(m, f)["mean"] < 0.15
+
+
 def test_yusuf_topo_noise_is_finite():
     m = generate_model("quadruped", 1, 2, n_vertices=1000, variant="topo_noise")
-    f = canonical_form(m, "yusuf")
+    f = canonical_form(m, "yusuf", device=DEV)
     assert np.array_equal(f.faces, m.faces) and np.all(np.isfinite(f.vertices))
 
 
+@needs_warp_cpu
 def test_opencl_matches_cpu_form(pair):
-    from conftest import BACKENDS
-
     cl = [b for b in BACKENDS if b.startswith("opencl")]
     if not cl:
         pytest.skip("no OpenCL device")
@@ -52,9 +65,9 @@ def test_opencl_matches_cpu_form(pair):
 
 def test_bad_params(pair):
     with pytest.raises(ValueError, match="kappa"):
-        canonical_form(pair[0], "liu", kappa=1.5)
+        canonical_form(pair[0], "liu", kappa=1.5, device=DEV)
     with pytest.raises(ValueError, match="bending"):
-        canonical_form(pair[0], "yusuf", bending=0.0)
+        canonical_form(pair[0], "yusuf", bending=0.0, device=DEV)
 
 
 def test_best_rotations_match_svd(rng):
@@ -80,4 +93,4 @@ def test_disconnected_mesh_raises(method):
     V, F = icosphere(1)
     two = Mesh(np.vstack([V, V + 3.0]), np.vstack([F, F + len(V)]))
     with pytest.raises(ValueError, match="disconnected"):
-        canonical_form(two, method)
+        canonical_form(two, method, device=DEV)
