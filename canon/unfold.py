@@ -60,6 +60,8 @@ __all__ = [
 
 #: pairs closer than this have no direction and are skipped by a sweep (as in the kernel)
 _MIN_LENGTH = 1e-20
+#: ascent iterations between two variance checks of the early stop (part of the algorithm, not tuning)
+_VARIANCE_WINDOW = 16
 
 
 @dataclass(frozen=True)
@@ -361,12 +363,14 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
     omega : float
         Over-relaxation of the averaged Jacobi sweeps, in ``(0, 2)`` (default 1.5).
     tol : float
-        Final polish target: largest relative violation (default 1e-3).
+        Final polish target: largest relative violation (default 1e-3),
+        checked every ``tuning.check_every`` sweeps (so the polish may run up
+        to that many sweeps past the first one that meets it).
     max_polish : int
         Most sweeps of the final polish (default 2000).
     rtol : float
         Stop the ascent early when the variance grew by less than
-        ``rtol`` (relative) over ``tuning.check_every`` iterations (default 1e-5).
+        ``rtol`` (relative) over 16 iterations (default 1e-5; negative: never).
     device : None or str
     tuning : UnfoldTuning, optional
 
@@ -402,7 +406,7 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
             for _ in range(sweeps):
                 X = proj.sweep(X, omega)
             it += 1
-            if it % every == 0:
+            if it % _VARIANCE_WINDOW == 0:
                 v = _variance(X)
                 if v - last <= rtol * abs(last):
                     break
@@ -420,7 +424,7 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
         K.step(eta, a)
         K.project(sweeps, omega)
         it += 1
-        if it % every == 0:
+        if it % _VARIANCE_WINDOW == 0:
             v = _variance(K.positions())
             if v - last <= rtol * abs(last):
                 break
