@@ -4,8 +4,12 @@
 
 Pose residual: same-subject pairs (poses 0 and 1, shared connectivity,
 ``generate_model(..., remesh=False)``) of every class, next to classic MDS and
-the input.  topo_noise models are re-meshed (no shared connectivity), so they
-get no pose residual: only finiteness, faces and edge lengths.
+the input.  topo_noise models are re-meshed (no shared connectivity): for them
+(``--topo-pairs``) the fused pose-1 model's vertices are matched to their
+nearest vertex of the clean pose-1 model (same body, same pose, so the match
+is geometric ground truth away from the bridge), and the form of the fused
+pose 1 is compared with the clean pose 0's through that map, next to the
+clean pair's residual.
 """
 
 from __future__ import annotations
@@ -36,7 +40,10 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--topo-pairs", action="store_true", help="only the topo_noise pose-residual table")
     args = ap.parse_args()
+    if args.topo_pairs:
+        return topo_pairs(args)
     out = Path(args.out or f"bench/results/report_unfold_{args.device.replace(':', '')}.md")
     rows, summary = [], {}
     for variant, methods in ((None, ("yusuf", "liu")), ("topo_noise", ("yusuf",))):
@@ -78,6 +85,37 @@ def main():
     lines.append(f"| **mean** | {mean['input']:.3f} | {mean['classic_mds']:.3f} | {mean['yusuf']:.3f} | {mean['liu']:.3f} |")
     out.write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps(dict(summary=summary, pose=rows, mean=mean), indent=1))
+    print("\n".join(lines))
+
+
+def topo_pairs(args):
+    from scipy.spatial import cKDTree
+
+    out = Path(args.out or f"bench/results/report_unfold_topo_{args.device.replace(':', '')}.md")
+    classes = sorted(set(load_dataset("synthetic", progress=False).labels))
+    rows = []
+    for cls in tqdm(classes, desc="topo pairs"):
+        a, b = generate_model(cls, 0, 0), generate_model(cls, 0, 1)
+        t = generate_model(cls, 0, 1, variant="topo_noise")
+        nn = cKDTree(b.vertices).query(t.vertices)[1]  # fused pose 1 -> clean pose 1 (= clean pose 0 indices)
+        r = dict(cls=cls, input_clean=pose_residual(a, b), input_topo=pose_residual(t.vertices, a.vertices[nn]))
+        for meth in ("classic_mds", "yusuf"):
+            fa = canonical_form(a, meth, device=args.device).vertices
+            fb = canonical_form(b, meth, device=args.device).vertices
+            ft = canonical_form(t, meth, device=args.device).vertices
+            r[f"{meth}_clean"] = pose_residual(fa, fb)
+            r[f"{meth}_topo"] = pose_residual(ft, fa[nn])
+        rows.append(r)
+    keys = ("input_clean", "input_topo", "classic_mds_clean", "classic_mds_topo", "yusuf_clean", "yusuf_topo")
+    lines = [f"# Pose residual with topological noise ({time.strftime('%Y-%m-%d', time.gmtime())})", "",
+             f"device {args.device}; CPU {_cpu()}; command `python bench/report_unfold.py --topo-pairs --device {args.device}`",
+             "", "clean: poses 0 / 1 (shared connectivity); topo: fused pose 1 against clean pose 0 through the"
+             " nearest-vertex map of pose 1", "", "| class | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for r in rows:
+        lines.append(f"| {r['cls']} | " + " | ".join(f"{r[k]:.3f}" for k in keys) + " |")
+    lines.append("| **mean** | " + " | ".join(f"{np.mean([r[k] for r in rows]):.3f}" for k in keys) + " |")
+    out.write_text("\n".join(lines) + "\n")
+    out.with_suffix(".json").write_text(json.dumps(rows, indent=1))
     print("\n".join(lines))
 
 
