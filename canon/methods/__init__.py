@@ -9,3 +9,5 @@ from . import mds  # noqa: F401  (registers the MDS rows: classic, fast, LS, non
 from . import spectral  # noqa: F401  (registers "gps")
 from . import euclidean  # noqa: F401  (registers "euclidean_random", "euclidean_normalised")
 from . import skeleton  # noqa: F401  (registers "skeleton")
+from . import yusuf  # noqa: F401  (registers "yusuf")
+from . import liu  # noqa: F401  (registers "liu")
