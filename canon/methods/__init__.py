@@ -7,3 +7,5 @@ with ``@register``.  Keep the import order = the paper's table order.
 from . import original  # noqa: F401  (registers "original")
 from . import mds  # noqa: F401  (registers the MDS rows: classic, fast, LS, non-metric, accelerated)
 from . import spectral  # noqa: F401  (registers "gps")
+from . import constrained_mds  # noqa: F401  (registers "constrained_mds"; paper order: after nonmetric_mds)
+from . import lian  # noqa: F401  (registers "lian"; paper order: after skeleton)

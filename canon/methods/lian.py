@@ -1,0 +1,146 @@
+"""Row 13 of the paper's tables: Lian, Godil & Xiao's feature-preserved canonical form (2013).
+
+Lian, Godil, Xiao, "Feature-preserved 3D canonical form" (IJCV 2013): an
+MDS canonical form fixes where every part of the shape should go, but it
+smooths and distorts the details; the parts themselves are near-rigid, so
+the original parts are moved rigidly onto their places in the MDS form and
+joined.  Here:
+
+1. the guide: the ``classic_mds`` canonical form (all-pairs geodesics +
+   classical scaling), computed on a quadric simplification to about
+   ``guide_vertices`` vertices and carried back to every vertex (the paper's
+   protocol of MDS on about 2,000 vertices; ``guide_vertices=None`` uses the
+   full mesh), aligned rigidly onto the mesh (the mirror image is tried as
+   well, see :func:`canonforms.canon.methods.constrained_mds.aligned_embedding`);
+2. the mesh segmented into near-rigid parts by random walks on its face
+   dual graph (:func:`canonforms.canon.segmentation.random_walk_segmentation`,
+   Lai et al. 2008; farthest-point seeds, tiny parts merged); each vertex
+   belongs to the part holding most of its faces;
+3. each part moved by the rigid motion (Kabsch,
+   :func:`canonforms.canon.procrustes.procrustes`, no reflection) that best
+   carries its original vertices onto their guide positions;
+4. the parts joined smoothly by as-rigid-as-possible deformation
+   (:class:`canonforms.canon.arap.ARAP`) of the original mesh, started from
+   the moved parts: every vertex at least ``seam_rings`` edges away from a
+   part boundary is a soft handle whose target is its rigidly moved
+   position; the seam bands are free and ARAP closes them.
+
+How it departs from the paper: the paper's segmentation and stitching
+details (its own segmentation of the MDS form and a Poisson-style joining)
+are replaced by Lai's random walks on the original mesh and ARAP with soft
+targets; segmentation parameters are *unverified* (``n_seeds``,
+``min_area``; Lai's ``eta`` and ``sigma`` as published).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mesh import Mesh
+from ..registry import register
+
+__all__ = ["lian"]
+
+
+def _seam_distance(F: np.ndarray, vertex_part: np.ndarray, n: int, rings: int) -> np.ndarray:
+    """``(n,)`` edge-hop distance of each vertex to a part boundary, capped at ``rings``.
+
+    A vertex is on a boundary (distance 0) when its incident faces carry more
+    than one part label.
+    """
+    from ..quality import unique_edges
+
+    E = unique_edges(F)
+    dist = np.full(n, rings, dtype=np.int64)
+    on = vertex_part[E[:, 0]] != vertex_part[E[:, 1]]
+    front = np.zeros(n, dtype=bool)
+    front[E[on, 0]] = True
+    front[E[on, 1]] = True
+    dist[front] = 0
+    for r in range(1, rings):
+        nxt = np.zeros(n, dtype=bool)
+        nxt[E[front[E[:, 0]], 1]] = True
+        nxt[E[front[E[:, 1]], 0]] = True
+        nxt &= dist > r
+        dist[nxt] = r
+        front = nxt
+    return dist
+
+
+@register("lian", label="Lian et al.",
+          approximation="random-walk parts of the original mesh joined by ARAP with soft rigid targets")
+def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 16, min_area: float = 0.01,
+         seam_rings: int = 2, handle_weight: float = 1.0, max_iter: int = 20, geodesic_method: str = "fmm",
+         seed: int = 0):
+    """Near-rigid parts of the original mesh moved rigidly onto an MDS guide and joined by ARAP.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Outward-oriented faces (the segmentation's concave creases depend on it).
+    device : None or str
+        Where the geodesics (guide and segmentation seeds) run.
+    guide_vertices : int or None
+        Vertex count of the simplification the MDS guide is computed on
+        (default 2,000, the paper's protocol); None: the full mesh.
+    n_seeds : int
+        Random-walk seeds, i.e. at most this many parts (default 16).
+    min_area : float
+        Parts below this fraction of the area merge into a neighbour (0.01).
+    seam_rings : int
+        Width, in edge rings, of the free band around each part boundary
+        (default 2).
+    handle_weight : float
+        Soft-handle weight of the part vertices, relative to the mean
+        diagonal of the cotangent Laplacian (default 1).
+    max_iter : int
+        ARAP iterations (default 20).
+    geodesic_method : {"fmm", "heat", "graph"}
+    seed : int
+        Seeds the farthest-point seeds.
+
+    Returns
+    -------
+    (n, 3) float64
+    """
+    from ..arap import ARAP
+    from ..procrustes import procrustes
+    from ..registry import canonical_form
+    from ..segmentation import random_walk_segmentation
+    from .constrained_mds import _check_positive_int, aligned_embedding
+
+    if guide_vertices is not None:
+        _check_positive_int("guide_vertices", guide_vertices, 4)
+    _check_positive_int("n_seeds", n_seeds)
+    _check_positive_int("seam_rings", seam_rings, 0)
+    _check_positive_int("max_iter", max_iter)
+    if not (np.isfinite(handle_weight) and handle_weight > 0):
+        raise ValueError(f"handle_weight must be positive and finite, got {handle_weight!r}")
+    V, F = mesh.vertices, mesh.faces
+    n = len(V)
+    if n < 4:
+        raise ValueError(f"lian needs at least 4 vertices, got {n}")
+    simplify_to = None if guide_vertices is None or guide_vertices >= n else int(guide_vertices)
+    guide = canonical_form(mesh, "classic_mds", device=device, geodesic_method=geodesic_method,
+                           simplify_to=simplify_to).vertices
+    G = aligned_embedding(V, guide)
+    seg = random_walk_segmentation(V, F, n_seeds=int(n_seeds), min_area=min_area, seed=seed,
+                                   geodesic_method=geodesic_method, device=device)
+    part = seg.vertex_labels(F, n)  # (n,), -1 for a vertex in no face
+    moved = G.copy()  # vertices of no part (unreferenced) follow the guide
+    fitted = np.zeros(n, dtype=bool)
+    for p in range(seg.n_segments):
+        vp = np.flatnonzero(part == p)
+        # a rigid fit needs three points off a line; smaller parts are left to ARAP
+        if vp.size < 4:
+            continue
+        moved[vp] = procrustes(G[vp], V[vp]).apply(V[vp])
+        fitted[vp] = True
+    dist = _seam_distance(F, part, n, int(seam_rings))
+    handles = np.flatnonzero(fitted & (dist >= seam_rings))
+    if handles.size < 3:
+        # one part only, or seams everywhere: the guide-aligned mesh as one rigid piece
+        handles = np.flatnonzero(fitted) if np.count_nonzero(fitted) >= 3 else np.arange(n)
+    solver = ARAP(V, F, handles, soft_weight=handle_weight)
+    res = solver.deform(moved[handles], init=moved, n_steps=1, max_iter=int(max_iter))
+    return res.vertices
