@@ -77,7 +77,7 @@ class Segmentation:
     n_segments: int
 
     def vertex_labels(self, F: np.ndarray, n_vertices: int) -> np.ndarray:
-        """``(n,)`` label of each vertex: the segment holding most of its incident face area count.
+        """``(n,)`` label of each vertex: the segment holding most of its incident faces.
 
         A vertex is labelled with the most frequent label of its incident
         faces (ties: the lowest label); a vertex in no face gets -1.
@@ -90,8 +90,13 @@ class Segmentation:
         return lab
 
 
-def face_dual_graph(V, F, *, eta_convex: float = 0.2, eta_concave: float = 1.0, sigma: float = 1.0):
+def face_dual_graph(V, F, *, eta_convex: float = 0.2, eta_concave: float = 1.0, sigma: float = 1.0,
+                    weight_floor: float = 1e-6):
     """The weighted face dual graph of Lai et al. 2008 (see the module docstring).
+
+    ``weight_floor`` (times the mean shared-edge length) is the smallest
+    weight a dual edge gets: the exponential underflows to 0 across a sharp
+    crease of an otherwise flat mesh, which would disconnect the graph.
 
     Returns
     -------
@@ -139,6 +144,9 @@ def face_dual_graph(V, F, *, eta_convex: float = 0.2, eta_concave: float = 1.0, 
     d = 0.5 * eta * ((N[f] - N[g]) ** 2).sum(axis=1)
     mean_d = d.mean()
     w = length * (np.exp(-d / (sigma * mean_d)) if mean_d > 0 else 1.0)
+    # floor: across a sharp crease on an otherwise flat mesh d / mean d is huge and exp underflows to 0,
+    # which would cut the dual graph (a singular walk system); a tiny floor keeps it connected
+    w = np.maximum(w, weight_floor * length.mean())
     lo, hi = np.minimum(f, g), np.maximum(f, g)
     W = sp.csr_matrix((np.r_[w, w], (np.r_[lo, hi], np.r_[hi, lo])), shape=(m, m))
     return W, np.c_[lo, hi], length
@@ -150,11 +158,11 @@ def _seed_faces(V, F, n_seeds, seed, device, geodesic_method):
     k = min(n_seeds, len(V))
     vidx, _ = farthest_point_sampling(V, F, k, seed=seed, method=geodesic_method, device=device)
     # the first face (lowest index) incident to each sample vertex; vertices in no face are skipped
-    first = np.full(len(V), -1, dtype=np.int64)
-    fl = F.ravel()[::-1]
-    first[fl] = (np.arange(F.size)[::-1] // 3)
+    m = len(F)
+    first = np.full(len(V), m, dtype=np.int64)
+    np.minimum.at(first, F.ravel(), np.repeat(np.arange(m), 3))
     faces = first[vidx]
-    faces = faces[faces >= 0]
+    faces = faces[faces < m]
     _, keep = np.unique(faces, return_index=True)
     return faces[np.sort(keep)]
 

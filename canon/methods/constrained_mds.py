@@ -69,7 +69,7 @@ def _check_positive_int(name, val, lo=1):
 
 @register("constrained_mds", label="Constrained MDS",
           approximation="surface ARAP with soft landmark handles instead of the paper's volumetric registration")
-def constrained_mds(mesh: Mesh, *, device=None, n_landmarks: int = 100, handle_weight: float = 1.0,
+def constrained_mds(mesh: Mesh, *, device=None, n_landmarks: int = 100, handle_weight: float = 0.3,
                     n_steps: int = 4, max_iter: int = 10, geodesic_method: str = "fmm", seed: int = 0):
     """The original mesh deformed as-rigidly-as-possible toward its landmark-MDS pose.
 
@@ -83,8 +83,9 @@ def constrained_mds(mesh: Mesh, *, device=None, n_landmarks: int = 100, handle_w
         vertex count).  They are the ARAP handles too.
     handle_weight : float
         Soft-handle weight relative to the mean diagonal of the cotangent
-        Laplacian (default 1: the landmarks come close to the embedding while
-        the surface stays near-rigid between them).
+        Laplacian (default 0.3: on the built-in data set larger weights did
+        not bring two poses closer but cost detail; the figures are in
+        ``docs/perf_constrained_lian.md``).
     n_steps : int
         Stages in which the targets move from the rigidly placed mesh to the
         embedding (default 4; far targets in one stage flip cells).

@@ -69,7 +69,7 @@ def _seam_distance(F: np.ndarray, vertex_part: np.ndarray, n: int, rings: int) -
 
 @register("lian", label="Lian et al.",
           approximation="random-walk parts of the original mesh joined by ARAP with soft rigid targets")
-def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 16, min_area: float = 0.01,
+def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 24, min_area: float = 0.01,
          seam_rings: int = 2, handle_weight: float = 1.0, max_iter: int = 20, geodesic_method: str = "fmm",
          seed: int = 0):
     """Near-rigid parts of the original mesh moved rigidly onto an MDS guide and joined by ARAP.
@@ -84,7 +84,9 @@ def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 16, min
         Vertex count of the simplification the MDS guide is computed on
         (default 2,000, the paper's protocol); None: the full mesh.
     n_seeds : int
-        Random-walk seeds, i.e. at most this many parts (default 16).
+        Random-walk seeds, i.e. at most this many parts (default 24: more
+        parts follow the guide better, each seam costs detail; the trade-off
+        measured on the built-in data set is in ``docs/perf_constrained_lian.md``).
     min_area : float
         Parts below this fraction of the area merge into a neighbour (0.01).
     seam_rings : int
