@@ -16,12 +16,15 @@ and keeps the surface's local shape.  Here:
    (:func:`canonforms.canon.procrustes.procrustes`; the embedding's mirror
    image is tried too, since classical scaling fixes axes only up to sign,
    and the better-fitting proper rotation is kept: the mesh is never turned
-   inside out).  The embedding keeps its own scale (distances in it
-   approximate the geodesics, the lengths of the unbent shape);
+   inside out), after the uniform scale that matches its edge lengths to
+   the mesh's (see :func:`aligned_embedding`);
 4. the *original* mesh deformed as-rigidly-as-possible
    (:class:`canonforms.canon.arap.ARAP`, cotangent weights) with the
    landmark vertices as soft handles pulled to their aligned embedding
    positions, the targets reached in ``n_steps`` stages.
+
+A disconnected mesh is processed one connected component at a time
+(:func:`per_component`).
 
 How it departs from the paper: the paper's regulariser is volumetric
 (registration of a tetrahedralisation); this row uses the surface ARAP
@@ -38,28 +41,67 @@ import numpy as np
 from ..mesh import Mesh
 from ..registry import register
 
-__all__ = ["constrained_mds", "aligned_embedding"]
+__all__ = ["constrained_mds", "aligned_embedding", "per_component"]
 
 
-def aligned_embedding(V: np.ndarray, X: np.ndarray, *, scale: bool = False) -> np.ndarray:
-    """``X (n, 3)`` moved by the proper rigid motion (optionally scaled) that best fits it to ``V (n, 3)``.
+def aligned_embedding(V: np.ndarray, F: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``X (n, 3)`` scaled to the mesh's edge lengths and moved by the proper rigid motion that best fits it to ``V``.
 
-    Both ``X`` and its mirror image ``X * (-1, 1, 1)`` are fitted with a
-    rotation (no reflection); the one with the smaller residual is returned,
-    so an embedding that is a mirror image of the mesh's pose is flipped
-    before it is used as a deformation target.
+    Scale: the least-squares factor ``s`` that makes the embedding's edge
+    lengths match the mesh's (``s l'_e ~ l_e`` over the edges of ``F``, the
+    scale of :func:`canonforms.canon.quality.edge_length_distortion`).  An
+    MDS embedding of geodesics is larger than the shape where the surface is
+    curved (a sphere's embedding is a larger sphere), and as-rigid-as-possible
+    targets at the wrong scale would stretch the surface.  Rotation: both
+    ``s X`` and its mirror image ``s X * (-1, 1, 1)`` are fitted with a rotation
+    (no reflection) and the better fit is returned, so an embedding that is a
+    mirror image of the mesh's pose is flipped before it is used as a target.
     """
     from ..procrustes import procrustes
+    from ..quality import unique_edges
 
+    E = unique_edges(F)
+    l0 = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    l1 = np.linalg.norm(X[E[:, 0]] - X[E[:, 1]], axis=1)
+    den = float(l1 @ l1)
+    Xs = X * (float(l0 @ l1) / den if den > 0 else 1.0)
     best, best_r = None, np.inf
     for sign in (1.0, -1.0):
-        Xs = X * np.array([sign, 1.0, 1.0])
-        T = procrustes(V, Xs, scale=scale, reflection=False)
-        Y = T.apply(Xs)
+        Xm = Xs * np.array([sign, 1.0, 1.0])
+        Y = procrustes(V, Xm, scale=False, reflection=False).apply(Xm)
         r = float(((Y - V) ** 2).sum())
         if r < best_r:
             best, best_r = Y, r
     return best
+
+
+def per_component(mesh: Mesh, form, min_vertices: int = 4) -> np.ndarray:
+    """Run ``form(V, F) -> (n_c, 3)`` on each connected component of ``mesh`` and gather the results.
+
+    Geodesics between components are infinite, so one embedding of the whole
+    mesh would rest on an arbitrary fill value; instead each component gets
+    its own canonical form, aligned onto its own place in the input (every
+    ``form`` here ends with a rigid fit onto its input), which keeps the
+    input's arrangement of the pieces.  Components of fewer than
+    ``min_vertices`` vertices, and vertices in no face, keep their input
+    positions.
+    """
+    from ..meshops import connected_components
+
+    V, F = mesh.vertices, mesh.faces
+    n_comp, label = connected_components(mesh)
+    if n_comp == 1 and np.all(label == 0):
+        return form(V, F)
+    X = V.copy()
+    face_comp = label[F[:, 0]]
+    for c in range(n_comp):
+        vc = np.flatnonzero(label == c)
+        if vc.size < min_vertices:
+            continue
+        remap = np.full(len(V), -1, dtype=np.int64)
+        remap[vc] = np.arange(vc.size)
+        X[vc] = form(V[vc], remap[F[face_comp == c]])
+    return X
 
 
 def _check_positive_int(name, val, lo=1):
@@ -112,17 +154,18 @@ def constrained_mds(mesh: Mesh, *, device=None, n_landmarks: int = 100, handle_w
         raise ValueError(f"handle_weight must be positive and finite, got {handle_weight!r}")
     if geodesic_method not in ("fmm", "heat", "graph"):
         raise ValueError(f"geodesic_method must be 'fmm', 'heat' or 'graph', got {geodesic_method!r}")
-    V, F = mesh.vertices, mesh.faces
-    n = len(V)
-    if n < 4:
-        raise ValueError(f"constrained_mds needs at least 4 vertices, got {n}")
-    q = min(int(n_landmarks), n)
-    idx, DL = farthest_point_sampling(V, F, q, seed=seed, method=geodesic_method, device=device)
-    if not DL.max() < np.inf:
-        # across components: the largest finite distance places them about a diameter apart
-        DL = finite_distances(DL, fill="max")
-    X = landmark_mds(DL, idx, 3)
-    Y = aligned_embedding(V, X)
-    solver = ARAP(V, F, idx, soft_weight=handle_weight)
-    res = solver.deform(Y[idx], n_steps=int(n_steps), max_iter=int(max_iter))
-    return res.vertices
+    if mesh.n_vertices < 4:
+        raise ValueError(f"constrained_mds needs at least 4 vertices, got {mesh.n_vertices}")
+
+    def form(V, F):
+        q = min(int(n_landmarks), len(V))
+        idx, DL = farthest_point_sampling(V, F, q, seed=seed, method=geodesic_method, device=device)
+        if not DL.max() < np.inf:
+            # a component joined only through a vertex can still have unreachable rows
+            DL = finite_distances(DL, fill="max")
+        X = landmark_mds(DL, idx, 3)
+        Y = aligned_embedding(V, F, X)
+        solver = ARAP(V, F, idx, soft_weight=handle_weight)
+        return solver.deform(Y[idx], n_steps=int(n_steps), max_iter=int(max_iter)).vertices
+
+    return per_component(mesh, form)

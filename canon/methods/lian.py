@@ -10,8 +10,8 @@ joined.  Here:
    classical scaling), computed on a quadric simplification to about
    ``guide_vertices`` vertices and carried back to every vertex (the paper's
    protocol of MDS on about 2,000 vertices; ``guide_vertices=None`` uses the
-   full mesh), aligned rigidly onto the mesh (the mirror image is tried as
-   well, see :func:`canonforms.canon.methods.constrained_mds.aligned_embedding`);
+   full mesh), scaled to the mesh's edge lengths and aligned rigidly onto
+   the mesh (the mirror image is tried as well, see :func:`canonforms.canon.methods.constrained_mds.aligned_embedding`);
 2. the mesh segmented into near-rigid parts by random walks on its face
    dual graph (:func:`canonforms.canon.segmentation.random_walk_segmentation`,
    Lai et al. 2008; farthest-point seeds, tiny parts merged); each vertex
@@ -24,6 +24,9 @@ joined.  Here:
    the moved parts: every vertex at least ``seam_rings`` edges away from a
    part boundary is a soft handle whose target is its rigidly moved
    position; the seam bands are free and ARAP closes them.
+
+A disconnected mesh is processed one connected component at a time
+(:func:`canonforms.canon.methods.constrained_mds.per_component`).
 
 How it departs from the paper: the paper's segmentation and stitching
 details (its own segmentation of the MDS form and a Poisson-style joining)
@@ -109,7 +112,7 @@ def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 24, min
     from ..procrustes import procrustes
     from ..registry import canonical_form
     from ..segmentation import random_walk_segmentation
-    from .constrained_mds import _check_positive_int, aligned_embedding
+    from .constrained_mds import _check_positive_int, aligned_embedding, per_component
 
     if guide_vertices is not None:
         _check_positive_int("guide_vertices", guide_vertices, 4)
@@ -118,31 +121,33 @@ def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 24, min
     _check_positive_int("max_iter", max_iter)
     if not (np.isfinite(handle_weight) and handle_weight > 0):
         raise ValueError(f"handle_weight must be positive and finite, got {handle_weight!r}")
-    V, F = mesh.vertices, mesh.faces
-    n = len(V)
-    if n < 4:
-        raise ValueError(f"lian needs at least 4 vertices, got {n}")
-    simplify_to = None if guide_vertices is None or guide_vertices >= n else int(guide_vertices)
-    guide = canonical_form(mesh, "classic_mds", device=device, geodesic_method=geodesic_method,
-                           simplify_to=simplify_to).vertices
-    G = aligned_embedding(V, guide)
-    seg = random_walk_segmentation(V, F, n_seeds=int(n_seeds), min_area=min_area, seed=seed,
-                                   geodesic_method=geodesic_method, device=device)
-    part = seg.vertex_labels(F, n)  # (n,), -1 for a vertex in no face
-    moved = G.copy()  # vertices of no part (unreferenced) follow the guide
-    fitted = np.zeros(n, dtype=bool)
-    for p in range(seg.n_segments):
-        vp = np.flatnonzero(part == p)
-        # a rigid fit needs three points off a line; smaller parts are left to ARAP
-        if vp.size < 4:
-            continue
-        moved[vp] = procrustes(G[vp], V[vp]).apply(V[vp])
-        fitted[vp] = True
-    dist = _seam_distance(F, part, n, int(seam_rings))
-    handles = np.flatnonzero(fitted & (dist >= seam_rings))
-    if handles.size < 3:
-        # one part only, or seams everywhere: the guide-aligned mesh as one rigid piece
-        handles = np.flatnonzero(fitted) if np.count_nonzero(fitted) >= 3 else np.arange(n)
-    solver = ARAP(V, F, handles, soft_weight=handle_weight)
-    res = solver.deform(moved[handles], init=moved, n_steps=1, max_iter=int(max_iter))
-    return res.vertices
+    if mesh.n_vertices < 4:
+        raise ValueError(f"lian needs at least 4 vertices, got {mesh.n_vertices}")
+
+    def form(V, F):
+        n = len(V)
+        simplify_to = None if guide_vertices is None or guide_vertices >= n else int(guide_vertices)
+        guide = canonical_form(Mesh(V, F, mesh.name), "classic_mds", device=device,
+                               geodesic_method=geodesic_method, simplify_to=simplify_to).vertices
+        G = aligned_embedding(V, F, guide)
+        seg = random_walk_segmentation(V, F, n_seeds=int(n_seeds), min_area=min_area, seed=seed,
+                                       geodesic_method=geodesic_method, device=device)
+        part = seg.vertex_labels(F, n)  # (n,), -1 for a vertex in no face
+        moved = G.copy()  # vertices of no part (unreferenced) follow the guide
+        fitted = np.zeros(n, dtype=bool)
+        for p in range(seg.n_segments):
+            vp = np.flatnonzero(part == p)
+            # a rigid fit needs three points off a line; smaller parts are left to ARAP
+            if vp.size < 4:
+                continue
+            moved[vp] = procrustes(G[vp], V[vp]).apply(V[vp])
+            fitted[vp] = True
+        dist = _seam_distance(F, part, n, int(seam_rings))
+        handles = np.flatnonzero(fitted & (dist >= seam_rings))
+        if handles.size < 3:
+            # one part only, or seams everywhere: the guide-aligned mesh as one rigid piece
+            handles = np.flatnonzero(fitted) if np.count_nonzero(fitted) >= 3 else np.arange(n)
+        solver = ARAP(V, F, handles, soft_weight=handle_weight)
+        return solver.deform(moved[handles], init=moved, n_steps=1, max_iter=int(max_iter)).vertices
+
+    return per_component(mesh, form)
