@@ -50,6 +50,13 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def _load() -> str:
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "unknown"
+
+
 def _form(mesh, method, device):
     from canonforms.canon import canonical_form
 
@@ -116,15 +123,18 @@ def main():
             mesh = generate_model(cls, 0, 1, n_vertices=n)
             quality = check(mesh, args.device)  # also the warm-up (compilation) of every kernel used
             for meth in ("constrained_mds", "lian", "classic_mds"):
-                times = []
+                times, cpu = [], []
                 for _ in tqdm(range(repeat), desc=f"{meth} {cls} n={mesh.n_vertices}", leave=False):
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     _form(mesh, meth, args.device)
                     times.append(time.perf_counter() - t0)
+                    cpu.append(time.process_time() - c0)
                 rows.append({"model": mesh.name, "n": mesh.n_vertices, "method": meth,
                              "median_s": statistics.median(times), "min_s": min(times), "max_s": max(times),
+                             "cpu_s": statistics.median(cpu),
                              "paper": PAPER_TABLE7[meth], **quality[meth]})
                 print(f"{mesh.name} n={mesh.n_vertices} {meth}: {rows[-1]['median_s']:.2f} s"
+                      f" (process CPU {rows[-1]['cpu_s']:.2f} s)"
                       f" ({rows[-1]['min_s']:.2f}..{rows[-1]['max_s']:.2f}), edge {quality[meth]['edge']:.3f},"
                       f" detail {quality[meth]['detail']:.3f}", flush=True)
     date = datetime.now(timezone.utc).isoformat(timespec="seconds")
@@ -133,11 +143,14 @@ def main():
     lines = [f"# constrained_mds and lian: time a model ({date})", "",
              f"device `{device_name}`, CPU {cpu_model()}; command: `{cmd}`", "",
              "classic_mds is the in-run peer, on a 2,000-vertex simplification (the paper's protocol).", "",
-             "| model | n | method | median (s) | spread (s) | edge distortion | detail error | paper, Table 7 |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "Wall time is the figure; process CPU time is given too because a shared host's load inflates wall"
+             f" time (load average at the end: {_load()}).", "",
+             "| model | n | method | median (s) | spread (s) | process CPU (s) | edge distortion | detail error |"
+             " paper, Table 7 |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['model']} | {r['n']} | {r['method']} | {r['median_s']:.2f} |"
-                     f" {r['min_s']:.2f}..{r['max_s']:.2f} | {r['edge']:.3f} | {r['detail']:.3f} | {r['paper']} |")
+                     f" {r['min_s']:.2f}..{r['max_s']:.2f} | {r['cpu_s']:.2f} | {r['edge']:.3f} | {r['detail']:.3f} | {r['paper']} |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tag = args.device.replace(":", "") + ("_quick" if args.quick else "")

@@ -38,15 +38,37 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def run_variant(variant, device, limit):
+def _pairs(meshes, forms):
+    """Pose residuals over the pairs of models that share connectivity (two poses of one subject)."""
+    from canonforms.canon.quality import pose_residual
+
+    groups = {}
+    for mesh in meshes:
+        groups.setdefault(mesh.metadata.get("connectivity"), []).append(mesh)
+    pairs = []
+    for group in groups.values():
+        for a, b in itertools.combinations(group, 2):
+            if a.n_vertices != b.n_vertices or not np.array_equal(a.faces, b.faces):
+                continue
+            pr = {"pair": f"{a.name}/{b.name}", "original": pose_residual(a.vertices, b.vertices)}
+            for meth in METHODS:
+                fa, fb = forms.get((a.name, meth)), forms.get((b.name, meth))
+                if fa is not None and fb is not None:
+                    pr[meth] = pose_residual(fa, fb)
+            pairs.append(pr)
+    return pairs
+
+
+def run_variant(variant, device, limit, on_progress=None):
+    """Forms and figures of every mesh of one variant; ``on_progress(rows, pairs)`` after each mesh."""
     from canonforms.canon import canonical_form
     from canonforms.canon.geodesics import reuse_all_pairs
-    from canonforms.canon.quality import edge_length_distortion, laplacian_detail_error, pose_residual
+    from canonforms.canon.quality import edge_length_distortion, laplacian_detail_error
     from canonforms.retrieval import load_dataset
 
     ds = load_dataset("synthetic", variant=variant, progress=False)
     meshes = ds.meshes[:limit] if limit else ds.meshes
-    rows, forms = [], {}
+    rows, forms, done = [], {}, []
     for mesh in tqdm(meshes, desc=f"variant {variant or 'none'}"):
         row = {"mesh": mesh.name, "n": mesh.n_vertices}
         with reuse_all_pairs():  # lian's guide reuses classic_mds's all-pairs matrix
@@ -64,22 +86,10 @@ def run_variant(variant, device, limit):
                              "detail": laplacian_detail_error(mesh, cf)}
                 forms[(mesh.name, meth)] = cf.vertices
         rows.append(row)
-    # pose pairs: models sharing connectivity (same subject, shared faces)
-    groups = {}
-    for mesh in meshes:
-        groups.setdefault(mesh.metadata.get("connectivity"), []).append(mesh)
-    pairs = []
-    for group in groups.values():
-        for a, b in itertools.combinations(group, 2):
-            if a.n_vertices != b.n_vertices or not np.array_equal(a.faces, b.faces):
-                continue
-            pr = {"pair": f"{a.name}/{b.name}", "original": pose_residual(a.vertices, b.vertices)}
-            for meth in METHODS:
-                fa, fb = forms.get((a.name, meth)), forms.get((b.name, meth))
-                if fa is not None and fb is not None:
-                    pr[meth] = pose_residual(fa, fb)
-            pairs.append(pr)
-    return rows, pairs
+        done.append(mesh)
+        if on_progress is not None:
+            on_progress(rows, _pairs(done, forms))
+    return rows, _pairs(done, forms)
 
 
 def summarise(rows, pairs):
@@ -117,28 +127,38 @@ def main():
              f"device `{args.device}`, CPU {report['cpu']}; command: `python bench/quality_constrained_lian.py"
              f" --device {args.device} --variants {args.variants}" + (f" --limit {args.limit}`" if args.limit else "`"),
              ""]
-    for v in variants:
-        rows, pairs = run_variant(v, args.device, args.limit)
-        s = summarise(rows, pairs)
-        report["variants"][v or "none"] = {"summary": s, "meshes": rows, "pairs": pairs}
-        lines += [f"## variant {v or 'none'}: {s['n_meshes']} meshes, {s['n_pairs']} same-subject pairs", "",
-                  "| method | finite, input faces | failed | mean edge distortion | mean detail error |"
-                  " detail < classic | median time (s) | mean pose residual |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |",
-                  f"| original | | | 0 | 0 | | | {s['original']['pose_residual_mean']:.3f} |"]
-        for meth in METHODS:
-            m = s[meth]
-            lines.append(f"| {meth} | {m['n_ok']}/{s['n_meshes']} | {m['n_failed']} | {m['edge_mean']:.3f} |"
-                         f" {m['detail_mean']:.3f} | {m['detail_better_than_classic']}/{s['n_meshes']} |"
-                         f" {m['time_median_s']:.2f} | {m['pose_residual_mean']:.3f} |")
-        errors = [(r["mesh"], meth, r[meth]["error"]) for r in rows for meth in METHODS if "error" in r[meth]]
-        lines += [""] + [f"- {name} {meth}: {err}" for name, meth, err in errors] + [""]
-        print("\n".join(lines[-(len(METHODS) + 6 + len(errors)):]), flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     tag = args.device.replace(":", "")
-    (out / f"quality_constrained_lian_{tag}.md").write_text("\n".join(lines) + "\n")
-    (out / f"quality_constrained_lian_{tag}.json").write_text(json.dumps(report, indent=1, default=str))
+    done_lines: list = []
+
+    def section(v, rows, pairs):
+        s = summarise(rows, pairs)
+        report["variants"][v or "none"] = {"summary": s, "meshes": rows, "pairs": pairs}
+        sec = [f"## variant {v or 'none'}: {s['n_meshes']} meshes, {s['n_pairs']} same-subject pairs", "",
+               "| method | finite, input faces | failed | mean edge distortion | mean detail error |"
+               " detail < classic | median time (s) | mean pose residual |",
+               "| --- | --- | --- | --- | --- | --- | --- | --- |",
+               f"| original | | | 0 | 0 | | | {s['original']['pose_residual_mean']:.3f} |"]
+        for meth in METHODS:
+            m = s[meth]
+            sec.append(f"| {meth} | {m['n_ok']}/{s['n_meshes']} | {m['n_failed']} | {m['edge_mean']:.3f} |"
+                       f" {m['detail_mean']:.3f} | {m['detail_better_than_classic']}/{s['n_meshes']} |"
+                       f" {m['time_median_s']:.2f} | {m['pose_residual_mean']:.3f} |")
+        errors = [(r["mesh"], meth, r[meth]["error"]) for r in rows for meth in METHODS if "error" in r[meth]]
+        return sec + [""] + [f"- {name} {meth}: {err}" for name, meth, err in errors] + [""]
+
+    def write(cur):
+        (out / f"quality_constrained_lian_{tag}.md").write_text("\n".join(lines + done_lines + cur) + "\n")
+        (out / f"quality_constrained_lian_{tag}.json").write_text(json.dumps(report, indent=1, default=str))
+
+    for v in variants:
+        rows, pairs = run_variant(v, args.device, args.limit,
+                                  on_progress=lambda r, p, v=v: write(section(v, r, p)))
+        sec = section(v, rows, pairs)
+        done_lines += sec
+        write([])
+        print("\n".join(sec), flush=True)
 
 
 if __name__ == "__main__":
