@@ -17,7 +17,9 @@ alternates
   ``e'`` deformed edges): ``S_i = U S V^T``, ``R_i = V U^T``, with the sign of
   the column of ``U`` of the smallest singular value flipped when
   ``det(V U^T) < 0`` (a proper rotation, never a reflection).  All ``n``
-  3 x 3 SVDs run as one batched numpy call;
+  3 x 3 SVDs run as one batched numpy call on the host (no device kernel is
+  offered: the global step's sparse solve is host-side, so a device local
+  step would add two transfers an iteration);
 * the **global step**: for fixed rotations, ``P`` solves the sparse system
   ``(L + C) P = b + C T`` with ``b_i = 1/2 sum_j w_ij (R_i + R_j)(v_i - v_j)``
   (``L`` the weighted graph Laplacian of the ``w_ij``, ``C`` the diagonal of
@@ -227,6 +229,7 @@ class ARAP:
         self._pins = np.array([np.flatnonzero(label == k)[0] for k in np.flatnonzero(~has)], dtype=np.int64)
         pin_w = float(self.L.diagonal().mean()) if n else 1.0
         self._pin_w = pin_w
+        self._pin_pos = self.V[self._pins].copy()  # reset by deform() to the initial guess
         diag = np.zeros(n)
         diag[self._pins] += pin_w
         if self.hard:
@@ -265,7 +268,8 @@ class ARAP:
             e += self._pin_w * float(((P[self._pins] - self._pin_pos) ** 2).sum())
         return e
 
-    def _solve(self, R: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    def global_step(self, R: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Global step: the positions ``P (n, 3)`` minimising ``E(., R)`` for rotations ``R (n, 3, 3)``."""
         i, j = self.edges[:, 0], self.edges[:, 1]
         t = 0.5 * self.w[:, None] * np.einsum("eab,eb->ea", R[i] + R[j], self.rest_edges)
         b = np.asarray(self._B @ t)  # (n, 3)
@@ -350,7 +354,7 @@ class ARAP:
             # the initial guess need not meet the stage's constraints: the first iteration is not compared
             prev = np.inf
             for _ in range(max_iter):
-                P = self._solve(R, Ts)
+                P = self.global_step(R, Ts)
                 R = self.rotations(P)
                 e = self.energy(P, R, Ts)
                 hist.append(e)

@@ -100,7 +100,7 @@ def test_global_step_is_the_minimiser(sphere, rng):
     solver = ARAP(V, F, h, soft_weight=1.0)
     R = best_rotations(rng.normal(size=(len(V), 3, 3)))
     T = V[h] + rng.normal(scale=0.1, size=(len(h), 3))
-    P = solver._solve(R, T)
+    P = solver.global_step(R, T)
     e0 = solver.energy(P, R, T)
     for _ in range(5):
         assert solver.energy(P + 1e-3 * rng.normal(size=P.shape), R, T) > e0

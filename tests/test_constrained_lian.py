@@ -10,6 +10,10 @@ from canonforms.canon.geodesics import reuse_all_pairs
 from canonforms.canon.quality import edge_length_distortion, laplacian_detail_error, pose_residual
 from canonforms.retrieval.synthetic import generate_model
 
+from conftest import BACKENDS
+
+DEV = BACKENDS[0]  # the run's first backend: the GPU box's Warp has no CPU compiler
+
 ROWS = ("constrained_mds", "lian")
 
 
@@ -22,7 +26,7 @@ def pair():
     for mesh in (a, b):
         with reuse_all_pairs():  # lian's guide reuses classic_mds's matrix
             for meth in ("classic_mds",) + ROWS:
-                forms[(mesh.name, meth)] = canonical_form(mesh, meth, device="cpu")
+                forms[(mesh.name, meth)] = canonical_form(mesh, meth, device=DEV)
     return a, b, forms
 
 
@@ -53,7 +57,7 @@ def test_pose_residual_reduced(pair, meth):
 @pytest.mark.parametrize("meth", ROWS)
 def test_finite_form_with_input_faces_on_variants(meth, variant):
     mesh = generate_model("quadruped", 1, 2, variant=variant)
-    cf = canonical_form(mesh, meth, device="cpu")
+    cf = canonical_form(mesh, meth, device=DEV)
     assert np.array_equal(cf.faces, mesh.faces)
     assert np.all(np.isfinite(cf.vertices))
     # a form, not a collapse: the size stays that of the mesh within a factor 2
@@ -68,7 +72,7 @@ def test_disconnected_mesh(meth):
 
     V, F = icosphere(2)
     mesh = Mesh(np.r_[V, V * 0.5 + [4.0, 0, 0]], np.r_[F, F + len(V)], "two spheres")
-    cf = canonical_form(mesh, meth, device="cpu")
+    cf = canonical_form(mesh, meth, device=DEV)
     assert np.all(np.isfinite(cf.vertices))
     # each sphere is moved as a near-rigid piece: its edges keep their lengths
     assert edge_length_distortion(mesh, cf)["mean"] < 0.05
@@ -81,7 +85,7 @@ def test_rigid_shape_is_kept():
     V, F = icosphere(3)
     mesh = Mesh(V, F, "sphere")
     for meth in ROWS:
-        cf = canonical_form(mesh, meth, device="cpu")
+        cf = canonical_form(mesh, meth, device=DEV)
         assert pose_residual(V, cf.vertices, scale=False, reflection=False) < 0.05, meth
 
 
@@ -100,4 +104,4 @@ def test_bad_parameters(meth, bad):
 
     V, F = icosphere(1)
     with pytest.raises(ValueError, match=next(iter(bad))):
-        canonical_form(Mesh(V, F), meth, device="cpu", **bad)
+        canonical_form(Mesh(V, F), meth, device=DEV, **bad)

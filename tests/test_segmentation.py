@@ -8,7 +8,10 @@ import pytest
 from canonforms.canon.meshops import icosphere
 from canonforms.canon.segmentation import face_dual_graph, random_walk_segmentation
 
+from conftest import BACKENDS
 from meshes_detail import dumbbell
+
+DEV = BACKENDS[0]  # the farthest-point seeds' geodesics run there (the GPU box has no Warp CPU compiler)
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +27,7 @@ def _box_faces(C):
 
 def test_two_boxes_joined_by_a_neck_give_two_parts(bells):
     V, F, C = bells
-    seg = random_walk_segmentation(V, F, n_seeds=2, min_area=0.0)
+    seg = random_walk_segmentation(V, F, n_seeds=2, min_area=0.0, device=DEV)
     assert seg.n_segments == 2
     left, right = _box_faces(C)
     lab_l = np.bincount(seg.face_labels[left], minlength=2)
@@ -36,7 +39,7 @@ def test_two_boxes_joined_by_a_neck_give_two_parts(bells):
 def test_more_seeds_never_cross_the_neck(bells):
     # over-segmentation splits the boxes, but no part may hold faces of both boxes
     V, F, C = bells
-    seg = random_walk_segmentation(V, F, n_seeds=8, min_area=0.0)
+    seg = random_walk_segmentation(V, F, n_seeds=8, min_area=0.0, device=DEV)
     left, right = _box_faces(C)
     for k in range(seg.n_segments):
         nl = np.count_nonzero(seg.face_labels[left] == k)
@@ -90,7 +93,7 @@ def test_concave_edges_cost_five_times_more():
 
 def test_merge_removes_tiny_segments():
     V, F = icosphere(2)
-    seg = random_walk_segmentation(V, F, n_seeds=30, min_area=0.08)
+    seg = random_walk_segmentation(V, F, n_seeds=30, min_area=0.08, device=DEV)
     from canonforms.canon.operators import face_areas
 
     A = face_areas(V, F)
@@ -102,7 +105,7 @@ def test_merge_removes_tiny_segments():
 
 def test_vertex_labels_follow_the_faces(bells):
     V, F, C = bells
-    seg = random_walk_segmentation(V, F, n_seeds=2, min_area=0.0)
+    seg = random_walk_segmentation(V, F, n_seeds=2, min_area=0.0, device=DEV)
     vl = seg.vertex_labels(F, len(V))
     assert vl.shape == (len(V),) and vl.min() >= 0
     far = np.abs(V[:, 0]) > 0.6
@@ -118,6 +121,6 @@ def test_bad_input(bells):
     with pytest.raises(ValueError, match="seed_faces"):
         random_walk_segmentation(V, F, seed_faces=[3, 3])
     with pytest.raises(ValueError, match="min_area"):
-        random_walk_segmentation(V, F, n_seeds=2, min_area=1.5)
+        random_walk_segmentation(V, F, n_seeds=2, min_area=1.5, device=DEV)
     with pytest.raises(ValueError, match="eta_concave"):
         face_dual_graph(V, F, eta_concave=0.0)
