@@ -11,7 +11,9 @@ Lai, Hu, Martin, Rosin, "Fast mesh segmentation using random walks" (SPM
   concave edge and ``eta_convex`` (0.2) on a convex one, so creases that
   fold inward (joints, necks) cost five times more to cross;
 * the dual-edge weight is ``l_fg * exp(-d_fg / (sigma * mean d))`` with
-  ``l_fg`` the shared edge's length and ``sigma = 1``;
+  ``l_fg`` the shared edge's length and ``sigma = 1``, floored at ``1e-6``
+  times the mean shared length (the exponential underflows across a sharp
+  crease of an otherwise flat mesh and would cut the graph);
 * with the seed faces fixed (probability 1 for their own label, 0 for the
   others) the probability that a random walk from face ``f`` first reaches a
   seed of label ``k`` is harmonic on the other faces: ``L_uu X = -L_us I``

@@ -28,11 +28,12 @@ joined.  Here:
 A disconnected mesh is processed one connected component at a time
 (:func:`canonforms.canon.methods.constrained_mds.per_component`).
 
-How it departs from the paper: the paper's segmentation and stitching
-details (its own segmentation of the MDS form and a Poisson-style joining)
-are replaced by Lai's random walks on the original mesh and ARAP with soft
-targets; segmentation parameters are *unverified* (``n_seeds``,
-``min_area``; Lai's ``eta`` and ``sigma`` as published).
+How it departs from the paper: the segmentation and the joining step are
+this library's own choices (Lai's random walks on the original mesh, the
+segmentation methods.md names for this row, and ARAP with soft rigid
+targets), not a transcription of the paper's procedure; the segmentation
+parameters are *unverified* (``n_seeds``, ``min_area``; Lai's ``eta`` and
+``sigma`` as published), and so are ``seam_rings`` and ``handle_weight``.
 """
 
 from __future__ import annotations
