@@ -139,7 +139,7 @@ def main():
                       f" detail {quality[meth]['detail']:.3f}", flush=True)
     date = datetime.now(timezone.utc).isoformat(timespec="seconds")
     cmd = "python bench/bench_constrained_lian.py --device " + args.device + (" --quick" if args.quick else
-                                                                           f" --sizes {args.sizes} --repeat {repeat}")
+                                                                           f" --sizes {args.sizes} --classes {args.classes} --repeat {repeat}")
     lines = [f"# constrained_mds and lian: time a model ({date})", "",
              f"device `{device_name}`, CPU {cpu_model()}; command: `{cmd}`", "",
              "classic_mds is the in-run peer, on a 2,000-vertex simplification (the paper's protocol).", "",
