@@ -194,7 +194,10 @@ class ARAP:
         if self.hard:
             self.c = None
         else:
-            c = np.broadcast_to(np.asarray(soft_weight, dtype=np.float64), h.shape).copy()
+            c = np.asarray(soft_weight, dtype=np.float64)
+            if c.ndim > 1 or (c.ndim == 1 and c.shape != h.shape):
+                raise ValueError(f"soft_weight must be a scalar or ({h.size},), got shape {c.shape}")
+            c = np.broadcast_to(c, h.shape).copy()
             if not np.all(np.isfinite(c)) or np.any(c <= 0):
                 raise ValueError("soft_weight must be positive and finite")
             self.c = c * float(self.L.diagonal().mean())

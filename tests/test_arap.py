@@ -139,6 +139,8 @@ def test_bad_input(sphere):
         ARAP(V, F, [1, 1])
     with pytest.raises(ValueError, match="soft_weight"):
         ARAP(V, F, [0, 1, 2], soft_weight=-1.0)
+    with pytest.raises(ValueError, match="soft_weight must be a scalar"):
+        ARAP(V, F, [0, 1, 2], soft_weight=[1.0, 2.0])
     with pytest.raises(ValueError, match="weights"):
         ARAP(V, F, [0, 1, 2], weights="mean")
     bad = V.copy()
