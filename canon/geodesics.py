@@ -168,7 +168,7 @@ def _default_batch(n: int, n_sources: int, bytes_per_cell: int, device) -> int:
     """Rows per batch so that the device scratch fits: 2 GiB (or half the free memory) on CUDA,
     256 MiB on host devices."""
     budget = 256 * 2**20
-    if device.is_warp and device.name != "cpu":
+    if device.is_cuda:
         from ..kernels.device import warp
 
         try:
@@ -196,14 +196,15 @@ class GeodesicSolver:
         row).  ``"heat"`` runs on the host whatever the device.
     schedule : {"auto", "march", "sweep", "lanes"}
         Propagation schedule (``"fmm"``/``"graph"``); ``auto`` picks
-        ``kernels.geodesic.CUDA_AUTO_SCHEDULE`` on CUDA (``lanes``, the fastest
-        measured on a GPU, with ``sweep`` below ``LANES_MIN_ROWS`` rows) and
-        ``march`` elsewhere.  All reach the same fixed point up to
+        ``tuning.cuda_schedule`` on CUDA (``lanes``, with ``sweep`` below
+        ``tuning.lanes_min_rows`` rows) and ``march`` elsewhere.  All reach the same fixed point up to
         ``tol.geodesic_rtol`` (see :mod:`canonforms.kernels.geodesic`).
     batch_size : int, optional
         Source rows propagated together; default fits the device budget
         (see :func:`geodesic_distances`).
     tol : Tolerances
+    tuning : canonforms.kernels.geodesic.GeodesicTuning, optional
+        How the propagation schedules run (defaults: the measured choices).
 
     Notes
     -----
@@ -214,7 +215,7 @@ class GeodesicSolver:
     """
 
     def __init__(self, V, F=None, *, method: str = "fmm", device=None, schedule: str = "auto",
-                 batch_size: int | None = None, tol: Tolerances = TOL):
+                 batch_size: int | None = None, tol: Tolerances = TOL, tuning=None):
         if method not in _METHODS:
             raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
         self.V, self.F = _mesh_arrays(V, F)
@@ -237,7 +238,8 @@ class GeodesicSolver:
         from ..kernels.geodesic import Propagator, build_topology
 
         self.topology = build_topology(self.V, self.F, clamp=tol.clamp)
-        self._prop = Propagator(self.topology, device, schedule=schedule, rtol=tol.geodesic_rtol)
+        self._prop = Propagator(self.topology, device, schedule=schedule, rtol=tol.geodesic_rtol,
+                                tuning=tuning)
         self.device = self._prop.dev
         self.schedule = self._prop.schedule
         #: False on a GPU: the sweep schedules' blocks race on their halos, so repeated runs (and
@@ -400,7 +402,7 @@ def _as_dtype(dtype) -> np.dtype:
 def geodesic_distances(V, F=None, sources=None, *, method: str = "fmm", device=None,
                        batch_size: int | None = None, symmetrize: bool = True,
                        schedule: str = "auto", dtype=np.float64, out: str = "numpy",
-                       tol: Tolerances = TOL):
+                       tol: Tolerances = TOL, tuning=None):
     """Geodesic distances on a triangle mesh.
 
     Parameters
@@ -424,6 +426,8 @@ def geodesic_distances(V, F=None, sources=None, *, method: str = "fmm", device=N
         All pairs only: ``"warp"`` returns the device ``warp.array``, an array
         is filled in place (see :meth:`GeodesicSolver.all_pairs`).
     tol : Tolerances
+    tuning : canonforms.kernels.geodesic.GeodesicTuning, optional
+        How the propagation schedules run (defaults: the measured choices).
 
     Returns
     -------
@@ -439,15 +443,16 @@ def geodesic_distances(V, F=None, sources=None, *, method: str = "fmm", device=N
         Va, Fa = _mesh_arrays(V, F)
         h = hashlib.sha1(Va.tobytes())
         h.update(Fa.tobytes())
-        key = (h.hexdigest(), method, str(device), schedule, bool(symmetrize), np.dtype(dtype).str, tol)
+        key = (h.hexdigest(), method, str(device), schedule, bool(symmetrize), np.dtype(dtype).str, tol,
+               tuning)
         hit = memo.get(key)
         if hit is None:
             hit = GeodesicSolver(Va, Fa, method=method, device=device, schedule=schedule,
-                                 batch_size=batch_size, tol=tol).all_pairs(symmetrize=symmetrize, dtype=dtype)
+                                 batch_size=batch_size, tol=tol, tuning=tuning).all_pairs(symmetrize=symmetrize, dtype=dtype)
             memo.put(key, hit)
         return hit.copy()  # callers may write into their matrix; the memo's stays as computed
     solver = GeodesicSolver(V, F, method=method, device=device, schedule=schedule,
-                            batch_size=batch_size, tol=tol)
+                            batch_size=batch_size, tol=tol, tuning=tuning)
     if sources is None:
         return solver.all_pairs(symmetrize=symmetrize, dtype=dtype, out=out)
     if not (isinstance(out, str) and out == "numpy"):

@@ -71,6 +71,11 @@ class Device:
         return self.backend == "opencl"
 
     @property
+    def is_cuda(self) -> bool:
+        """True for a Warp CUDA device (``"cuda:i"``)."""
+        return self.backend == "warp" and self.name.startswith("cuda")
+
+    @property
     def is_cpu(self) -> bool:
         """True for host execution (Warp CPU or an OpenCL CPU device)."""
         if self.backend == "warp":

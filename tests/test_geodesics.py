@@ -216,7 +216,7 @@ def test_gpu_schedules_match_march(device, rng):
     V = V * (1.0 + 0.1 * rng.uniform(-1, 1, (len(V), 1)))
     src = np.arange(0, 162, 4)
     Dm = GeodesicSolver(V, F, device=device, schedule="march").distances(src)
-    from canonforms.kernels.geodesic import Propagator, build_topology, propagate
+    from canonforms.kernels.geodesic import GeodesicTuning, Propagator, build_topology, propagate
 
     topo = build_topology(V, F)
     for schedule in ("sweep", "lanes"):
@@ -226,7 +226,8 @@ def test_gpu_schedules_match_march(device, rng):
         # the work-skipping logic (dirty stamps, threshold, pending blocks, early exit) under
         # other settings: one pass, a threshold below an edge, no threshold at all
         for inner, delta in [(1, 0.5), (2, 3.0), (3, 1e9)]:
-            p = Propagator(topo, device, schedule=schedule, inner=inner, delta_edges=delta, check_every=3)
+            tuning = GeodesicTuning(inner=inner, delta_edges=delta, check_every=3)
+            p = Propagator(topo, device, schedule=schedule, tuning=tuning)
             np.testing.assert_allclose(propagate(p, src), Dm, rtol=1e-4, atol=1e-6,
                                        err_msg=f"{schedule} inner={inner} delta={delta}")
         Gm = GeodesicSolver(V, F, method="graph", device=device, schedule="march").distances(src)
@@ -395,9 +396,21 @@ def test_bad_inputs():
     with pytest.raises(ValueError, match="heat"):
         GeodesicSolver(V, F, method="heat").all_pairs(out="warp")
     with pytest.raises(ValueError, match="inner"):
+        from canonforms.kernels.geodesic import GeodesicTuning, Propagator, build_topology
+
+        Propagator(build_topology(V, F), "cpu", schedule="lanes", tuning=GeodesicTuning(inner=64))
+    with pytest.raises(ValueError, match="schedule"):
         from canonforms.kernels.geodesic import Propagator, build_topology
 
-        Propagator(build_topology(V, F), "cpu", schedule="lanes", inner=64)
+        Propagator(build_topology(V, F), "cpu", schedule="block")
+    with pytest.raises(ValueError, match="cuda_schedule"):
+        from canonforms.kernels.geodesic import GeodesicTuning
+
+        GeodesicTuning(cuda_schedule="block")
+    with pytest.raises(ValueError, match="check_every"):
+        GeodesicTuning(check_every=0)
+    with pytest.raises(ValueError, match="tuning"):
+        Propagator(build_topology(V, F), "cpu", tuning={"inner": 2})
     if any(d.startswith("opencl") for d in BACKENDS):
         with pytest.raises(ValueError, match="march"):
             GeodesicSolver(V, F, device="opencl:0", schedule="sweep")
@@ -418,8 +431,8 @@ def test_degenerate_faces_give_finite_values(device):
     np.testing.assert_allclose(D[0], euclid(V, [0])[0], rtol=1e-5, atol=1e-6)
 
 
-def test_auto_schedule_small_batches_run_sweep(device, monkeypatch):
-    # schedule="auto" on a GPU with CUDA_AUTO_SCHEDULE = "lanes": small batches run the row-major sweep, large ones the lanes
+def test_auto_schedule_small_batches_run_sweep(device):
+    # schedule="auto" on a GPU with tuning.cuda_schedule = "lanes": small batches run the row-major sweep, large ones the lanes
     # layout; the same Propagator must hand both layouts to the output kernels correctly
     if device.startswith("opencl"):
         pytest.skip("the OpenCL twin implements the march schedule only")
@@ -428,10 +441,8 @@ def test_auto_schedule_small_batches_run_sweep(device, monkeypatch):
     V, F = icosphere(2)
     topo = geo.build_topology(V, F)
     ref = geo.propagate(geo.Propagator(topo, device, schedule="march"), np.arange(162))
-    monkeypatch.setattr(geo, "LANES_MIN_ROWS", 40)
-    monkeypatch.setattr(geo, "CUDA_AUTO_SCHEDULE", "lanes")
-    p = geo.Propagator(topo, device, schedule="lanes")
-    p.auto_small = True  # what "auto" sets on CUDA when CUDA_AUTO_SCHEDULE = "lanes"
+    p = geo.Propagator(topo, device, schedule="lanes", tuning=geo.GeodesicTuning(lanes_min_rows=40))
+    p.auto_small = True  # what "auto" sets on CUDA when tuning.cuda_schedule = "lanes"
     for rows, sched in ((5, "sweep"), (39, "sweep"), (40, "lanes"), (162, "lanes")):
         D = geo.propagate(p, np.arange(rows))
         assert p.schedule_for(rows) == sched and p.transposed == (sched == "lanes")
@@ -443,10 +454,10 @@ def test_auto_schedule_small_batches_run_sweep(device, monkeypatch):
 def test_prefault_touches_every_page():
     # the GPU path touches a fresh result's pages from threads while the sweeps run: every
     # 4 KiB page (1024 float32) must get a write, whatever the thread cuts and slice length
-    from canonforms.kernels.geodesic import _Prefault
+    from canonforms.kernels.geodesic import Prefault
 
     buf = np.full((1001, 999), 7.0, dtype=np.float32)
-    _Prefault(buf, threads=3, slice_bytes=4096 * 5 + 12).join()
+    Prefault(buf, threads=3, slice_bytes=4096 * 5 + 12).join()
     flat = buf.reshape(-1)
     windows = flat[: flat.size // 1024 * 1024].reshape(-1, 1024)
     assert np.all((windows == 0).any(axis=1)) and (flat[-(flat.size % 1024):] == 0).any()
@@ -485,25 +496,25 @@ def _small_grid(nx=6, ny=5):
     return V, np.r_[np.c_[a, b, d], np.c_[a, d, c]]
 
 
-def test_fast_math_twins_and_graph_replay_match_march(device, rng, monkeypatch):
-    # the CUDA forms of the sweep schedules: update kernels compiled with fast math, and the
-    # sweeps replayed as one captured graph (CUDA only).  On the Warp CPU the twins compile with
-    # -ffast-math; on CUDA with approximate sqrt: both must reach the march's fixed point.
+def test_fast_math_and_graph_replay_match_march(device, rng):
+    # the CUDA forms of the sweep schedules: update kernels compiled with fast math (CUDA only;
+    # the Warp CPU runs the precise build whatever the tuning) and the sweeps replayed as one
+    # captured graph, or not: all must reach the march's fixed point.
     if device.startswith("opencl"):
         pytest.skip("the OpenCL twin implements the march schedule only")
     from canonforms.kernels import geodesic as geo
 
-    monkeypatch.setattr(geo.Propagator, "_fast", lambda self, precise, fast: fast)
     V, F = icosphere(2)
     V = V * (1.0 + 0.1 * rng.uniform(-1, 1, (len(V), 1)))
     src = np.arange(0, 162, 5)
     Dm = GeodesicSolver(V, F, device=device, schedule="march").distances(src)
     topo = geo.build_topology(V, F)
     for schedule in ("sweep", "lanes"):
-        for check_every in (1, 5):
-            p = geo.Propagator(topo, device, schedule=schedule, check_every=check_every)
+        for check_every, fast in ((1, True), (5, False)):
+            tuning = geo.GeodesicTuning(check_every=check_every, fast_math=fast, graph_sweeps=fast)
+            p = geo.Propagator(topo, device, schedule=schedule, tuning=tuning)
             np.testing.assert_allclose(geo.propagate(p, src), Dm, rtol=1e-4, atol=1e-6,
-                                       err_msg=f"{schedule} check_every={check_every}")
+                                       err_msg=f"{schedule} check_every={check_every} fast={fast}")
             # sweep numbers advanced on the device: the last sweep that did work is the count
             assert p.last_sweeps > 2
             # small batches keep their workspace (and graph): a second run of the same shape
@@ -518,7 +529,6 @@ def test_fast_math_twins_and_graph_replay_match_march(device, rng, monkeypatch):
                     V, F, device=device, schedule="march").distances([s])[0]
                 got = row.reshape(-1)[: len(V)] if schedule == "sweep" else row[:, 0]
                 np.testing.assert_allclose(got[topo.inv], ref, rtol=1e-4, atol=1e-6)
-
 
 
 # ----------------------------------------------------------------------------- host topology
@@ -547,7 +557,7 @@ def _topology_meshes(rng):
 def _reference_topology(V, F, clamp):
     """The topology built the plain way: a bit-by-bit Morton code, stable argsorts, (L, 3)
     corner vectors, python loops for the relax lists, their distinct vertices and the blocks."""
-    from canonforms.kernels.geodesic import BLOCK
+    from canonforms.kernels.geodesic import BLOCK_VERTICES as BLOCK
 
     n = len(V)
     lo = V.min(axis=0)
@@ -572,7 +582,10 @@ def _reference_topology(V, F, clamp):
     x = np.sum(av * ab, axis=1) / np.where(c > 0, c, 1)
     y = np.linalg.norm(np.cross(av, ab), axis=1) / np.where(c > 0, c, 1)
     c = np.where((c <= clamp * mean_len) | (y <= clamp * mean_len), 0.0, c)
-    geo = dict(cc=c, cx=x, cy=y, la=np.linalg.norm(av, axis=1), lb=np.linalg.norm(Vp[tv] - Vp[tb], axis=1))
+    c32 = c.astype(np.float32)
+    h = np.where(c32 > 0, np.float32(0.5) / np.where(c32 > 0, c32, np.float32(1)), 0)
+    geo = dict(geo=np.c_[c, x, y, np.linalg.norm(av, axis=1)],
+               lbh=np.c_[np.linalg.norm(Vp[tv] - Vp[tb], axis=1), h])
     ptr = np.searchsorted(tv, np.arange(n + 1))
     rel = [[k for k in range(len(tv)) if ta[k] == u] + [k for k in range(len(tv)) if tb[k] == u] for u in range(n)]
     relv = [sorted({int(tv[k]) for k in r}) for r in rel]
@@ -582,7 +595,7 @@ def _reference_topology(V, F, clamp):
     rel_ptr, rel_k = csr(rel)
     relv_ptr, relv_ = csr(relv)
     bptr, badj_ = csr(badj)
-    ints = dict(perm=perm, inv=inv, ptr=ptr, cv=tv, ca=ta, cb=tb, rel_ptr=rel_ptr, rel_k=rel_k,
+    ints = dict(perm=perm, inv=inv, ptr=ptr, cv=tv, cab=np.c_[ta, tb], rel_ptr=rel_ptr, rel_k=rel_k,
                 bptr=bptr, badj=badj_, relv_ptr=relv_ptr, relv=relv_)
     return ints, geo, nblk
 
@@ -609,8 +622,7 @@ def test_topology_equals_plain_construction(rng, clamp):
         # each distinct relax vertex stands for at least one corner of the relax list
         assert np.all(np.diff(t.relv_ptr) <= np.diff(t.rel_ptr)), name
         assert t.nbytes == sum(getattr(t, f).nbytes for f in (
-            "ptr", "cv", "ca", "cb", "cc", "cx", "cy", "la", "lb", "rel_ptr", "rel_k", "bptr", "badj",
-            "relv_ptr", "relv"))
+            "ptr", "cv", "cab", "geo", "lbh", "rel_ptr", "rel_k", "bptr", "badj", "relv_ptr", "relv"))
 
 
 def test_kept_workspace_is_safe_across_threads(device):
@@ -628,136 +640,3 @@ def test_kept_workspace_is_safe_across_threads(device):
     with ThreadPoolExecutor(4) as ex:
         rows = list(ex.map(lambda s: geo.propagate(p, np.array([s]))[0], range(12)))
     np.testing.assert_allclose(np.stack(rows), ref, rtol=1e-4, atol=1e-6)
-
-
-# ----------------------------------------------------------------------------- block schedule
-
-_NO_BLOCK_TWIN = "schedule='block' is Warp only: the OpenCL twin implements march (no block twin needed)"
-
-
-def _block_threads_variants(device):
-    """(threads, contiguous, cooperative CPU fibers) to run: on the Warp CPU the block is one
-    thread unless warp.config.enable_cpu_blocks emulates it (fibers swapping at the barrier),
-    which exercises the barrier/flag protocol with many threads; on CUDA real thread blocks."""
-    if device == "cpu":
-        return [(256, True, False), (64, True, True), (37, False, True)]
-    return [(256, True, False), (64, False, False)]
-
-
-def test_block_schedule_matches_march(device, rng, monkeypatch):
-    if device.startswith("opencl"):
-        pytest.skip(_NO_BLOCK_TWIN)
-    import warp as wp
-
-    from canonforms.kernels import geodesic as geo
-
-    Vb, Fb = icosphere(2)
-    Vb = Vb * (1.0 + 0.1 * rng.uniform(-1, 1, (len(Vb), 1)))
-    meshes = {"bumpy sphere": (Vb, Fb), "sphere642": icosphere(3),
-              "jittered flat": flat_mesh(jittered_grid(17, 15, rng)), "obtuse": obtuse_strip_mesh(16, 20)}
-    meshes.update({k: v for k, v in _topology_meshes(rng).items() if k in ("degenerate", "boundary", "nonmanifold")})
-    for threads, contiguous, fibers in _block_threads_variants(device):
-        monkeypatch.setattr(geo, "BLOCK_THREADS", threads)
-        monkeypatch.setattr(geo, "BLOCK_CONTIGUOUS", contiguous)
-        monkeypatch.setattr(wp.config, "enable_cpu_blocks", fibers)
-        for name, (V, F) in meshes.items():
-            n = len(V)
-            # 1, 3 and 33 rows: one block, a few, more than a warp of blocks
-            for k in (1, 3, 33):
-                src = (np.arange(k) * 7 + 2) % n
-                Dm = GeodesicSolver(V, F, device=device, schedule="march").distances(src)
-                s = GeodesicSolver(V, F, device=device, schedule="block")
-                Db = s.distances(src)
-                msg = f"{name}, {k} rows, {threads} threads, contiguous={contiguous}, fibers={fibers}"
-                np.testing.assert_array_equal(np.isinf(Db), np.isinf(Dm), err_msg=msg)
-                np.testing.assert_allclose(Db, Dm, rtol=1e-4, atol=1e-6, err_msg=msg)
-                assert s._prop.last_sweeps >= 1 and s._prop.last_evals > 0
-        # the local-iteration and threshold logic under other settings: one local pass, a
-        # threshold below an edge, no threshold at all
-        topo = geo.build_topology(Vb, Fb)
-        src = np.arange(0, 162, 4)
-        Dm = GeodesicSolver(Vb, Fb, device=device, schedule="march").distances(src)
-        for inner, delta in [(1, 0.5), (2, 3.0), (8, 1e9)]:
-            p = geo.Propagator(topo, device, schedule="block", inner=inner, delta_edges=delta)
-            np.testing.assert_allclose(geo.propagate(p, src), Dm, rtol=1e-4, atol=1e-6,
-                                       err_msg=f"inner={inner} delta={delta} threads={threads}")
-
-
-def test_block_schedule_disconnected_graph_groups_and_layout(device, rng):
-    if device.startswith("opencl"):
-        pytest.skip(_NO_BLOCK_TWIN)
-    from canonforms.kernels import geodesic as geo
-
-    V1, F1 = icosphere(1)
-    V = np.concatenate([V1, V1 + [5.0, 0.0, 0.0]])
-    F = np.concatenate([F1, F1 + len(V1)])
-    n1 = len(V1)
-    for method in ("fmm", "graph"):
-        D = GeodesicSolver(V, F, method=method, device=device, schedule="block").distances(np.arange(2 * n1))
-        assert np.all(np.isinf(D[:n1, n1:])) and np.all(np.isinf(D[n1:, :n1]))
-        assert np.all(np.isfinite(D[:n1, :n1])) and np.all(np.isfinite(D[n1:, n1:]))
-        np.testing.assert_allclose(D[:n1, :n1], D[n1:, n1:], rtol=1e-5, atol=1e-6)
-    # graph mode (tri = 0) is the edge-graph metric, groups marched at once
-    Vg, Fg = flat_mesh(jittered_grid(13, 11, rng))
-    Vg[:, 2] = rng.normal(0, 0.3, len(Vg))
-    src = rng.choice(len(Vg), 6, replace=False)
-    G = GeodesicSolver(Vg, Fg, method="graph", device=device, schedule="block").distances(src)
-    np.testing.assert_allclose(G, csgraph.dijkstra(edge_adjacency(Vg, Fg), indices=src), rtol=1e-5, atol=1e-6)
-    groups = [list(src[:3]), [int(src[3])], list(src[4:])]
-    Gg = GeodesicSolver(Vg, Fg, method="graph", device=device, schedule="block").distances(groups)
-    np.testing.assert_allclose(Gg, np.stack([G[:3].min(0), G[3], G[4:].min(0)]), rtol=1e-6)
-    # (rows, n) layout like sweep; a kept workspace hands out a fresh result every run
-    Vs, Fs = icosphere(2)
-    topo = geo.build_topology(Vs, Fs)
-    ref = GeodesicSolver(Vs, Fs, device=device, schedule="march").distances([3, 100])
-    p = geo.Propagator(topo, device, schedule="block")
-    a = p.run(np.array([topo.inv[3]]))
-    a_host = a.numpy().copy()
-    b = p.run(np.array([topo.inv[100]]))
-    assert not p.transposed and a.shape == (1, 162) and a is not b and p._block_ws is not None
-    np.testing.assert_array_equal(a.numpy(), a_host)
-    for row, r in ((a_host[0], 0), (b.numpy()[0], 1)):
-        np.testing.assert_allclose(row[topo.inv], ref[r], rtol=1e-4, atol=1e-6)
-
-
-def test_block_schedule_pass_cap_raises(device, monkeypatch):
-    if device.startswith("opencl"):
-        pytest.skip(_NO_BLOCK_TWIN)
-    from canonforms.kernels import geodesic as geo
-
-    V, F = icosphere(2)
-    topo = geo.build_topology(V, F)
-    monkeypatch.setattr(geo, "BLOCK_MAX_PASSES", 2)
-    p = geo.Propagator(topo, device, schedule="block", inner=1)
-    with pytest.raises(RuntimeError, match="did not converge in 2 passes"):
-        p.run(np.array([0, 80]))
-    monkeypatch.setattr(geo, "BLOCK_MAX_PASSES", None)
-    p.run(np.array([0, 80]))  # the default cap: converges
-    assert 2 < p.last_sweeps < 4 * 162 + 64
-
-
-def test_block_schedule_auto_flag_and_bad_inputs(device, monkeypatch):
-    if device.startswith("opencl"):
-        pytest.skip(_NO_BLOCK_TWIN)
-    from canonforms.kernels import geodesic as geo
-
-    V, F = icosphere(2)
-    topo = geo.build_topology(V, F)
-    ref = geo.propagate(geo.Propagator(topo, device, schedule="march"), np.arange(40))
-    # auto uses block only on CUDA and only for batches of at most BLOCK_SCHEDULE_MAX_ROWS rows
-    monkeypatch.setattr(geo, "BLOCK_SCHEDULE_MAX_ROWS", 8)
-    if device == "cpu":
-        assert geo.Propagator(topo, device).schedule_for(1) == "march"
-    p = geo.Propagator(topo, device, schedule="lanes")
-    p.auto_block = True  # what "auto" sets on CUDA
-    for rows, sched in ((1, "block"), (8, "block"), (9, "lanes"), (40, "lanes")):
-        assert p.schedule_for(rows) == sched
-        np.testing.assert_allclose(geo.propagate(p, np.arange(rows)), ref[:rows], rtol=1e-4, atol=1e-6,
-                                   err_msg=f"{rows} rows ({sched})")
-    monkeypatch.setattr(geo, "BLOCK_SCHEDULE_MAX_ROWS", 0)
-    assert p.schedule_for(1) == "lanes"
-    with pytest.raises(ValueError, match="inner"):
-        geo.Propagator(topo, device, schedule="block", inner=64)
-    if any(d.startswith("opencl") for d in BACKENDS):
-        with pytest.raises(ValueError, match="march"):
-            geo.Propagator(topo, "opencl:0", schedule="block")

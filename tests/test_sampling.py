@@ -235,16 +235,19 @@ def test_device_sampling_disconnected_and_all_vertices(device):
 
 
 @pytest.mark.skipif(not _HAS_GEODESICS, reason="canon/geodesics.py not present")
-def test_graph_capture_failure_falls_back(monkeypatch):
+def test_graph_capture_failure_falls_back():
     # a driver without conditional graph nodes: the capture fails once, a warning says so, and
-    # from then on the same launches run uncaptured
+    # from then on this propagator runs the same launches uncaptured
     from canonforms.kernels import geodesic as geo
 
-    monkeypatch.setattr(geo, "_FPS_GRAPH_FAILED", False)
+    V, F = icosphere(2)
+    p = geo.Propagator(geo.build_topology(V, F), "cpu", schedule="sweep")
+    assert not p.fps_graph_failed
 
     def body():
         raise RuntimeError("conditional nodes need CUDA 12.4")
 
     with pytest.warns(RuntimeWarning, match="uncaptured"):
-        assert geo._capture_or_none("cpu", body) is None
-    assert geo._FPS_GRAPH_FAILED
+        assert p._capture_or_none(body) is None
+    assert p.fps_graph_failed
+    assert not geo.Propagator(p.topo, "cpu", schedule="sweep").fps_graph_failed
