@@ -1,4 +1,7 @@
-"""canonforms.canon: meshes, geometric operators, geodesic and MDS solvers, the fifteen methods.
+"""canonforms.canon: meshes, geometric operators, geodesic and MDS solvers, the canonical-form methods.
+
+``METHODS`` lists the methods registered in this installation (``canon/methods/``,
+one module a method family); the paper's tables have fifteen rows.
 
     from canonforms.canon import Mesh, load_mesh, canonical_form, METHODS
     cf = canonical_form(load_mesh("cat0.off"), "ls_mds", device="cuda")

@@ -11,12 +11,11 @@ Methods
     first-order fast-marching family, but the update re-derives the unfolded
     virtual source from the two distances of each triangle (Novotni & Klein
     2002) instead of the Kimmel–Sethian planar wavefront, so it is exact on
-    flat regions and needs no obtuse-triangle splitting.  Measured mean
-    relative error against exact (MMP, pygeodesic) geodesics, all pairs
-    symmetrised: 0.23% on a 2,562-vertex icosphere, 0.12% at 10,242, 0.11–0.23%
-    on evenly meshed bent tubes, 0.24% on a bent tube decimated to 2,000
-    vertices (potpourri3d's fast marching in the same run: 1.27%, 0.80%,
-    0.97–1.7%, 3.3%); ``bench/results/bench_geodesics_cpu_opencl.md``.  Kernels run in float32 (relative rounding of about
+    flat regions and needs no obtuse-triangle splitting.  Its mean relative
+    error against exact (MMP) geodesics is a fraction of a percent on regular
+    and decimated meshes, below that of first-order fast marching
+    (``docs/performance.md`` has the figures, ``bench/bench_geodesics.py``
+    reproduces them).  Kernels run in float32 (relative rounding of about
     ``1e-6`` per update; values are replaced only when they drop by more than
     ``TOL.geodesic_rtol``).
 ``"graph"``

@@ -66,8 +66,8 @@ _BOUNDARY_MODES = ("neumann", "dirichlet", "mean")
 #: bytes one batch of right-hand sides may take (the (3m, b) face-gradient
 #: block dominates); bounds memory for all-pairs runs on large meshes
 _BATCH_BYTES = 64 * 2**20
-#: SuperLU's multi-RHS solve works column block by column block; blocks of
-#: 8-64 columns were equally fast (0.6-0.7 ms a column on a 10k-vertex sphere)
+#: right-hand sides a SuperLU multi-RHS solve takes at once (it works column block by column
+#: block; 8-64 columns are equally fast)
 _SOLVE_BLOCK = 32
 
 
@@ -120,9 +120,8 @@ def _single_thread_blas():
     """Context limiting BLAS to one thread (threadpoolctl when installed, else a no-op).
 
     SuperLU's triangular solves call many tiny BLAS kernels; a multi-threaded
-    OpenBLAS spins its threads up for each and made the solves 3-10x slower
-    on a 2-core machine (measured: 0.10 vs 0.24-2.9 ms a right-hand side at
-    n = 2,562).
+    OpenBLAS spins its threads up for each, which makes the solves several
+    times slower on a machine with few cores.
     """
     try:
         from threadpoolctl import threadpool_limits

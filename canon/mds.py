@@ -29,6 +29,7 @@ import scipy.sparse.linalg
 from .tolerances import TOL, Tolerances
 
 __all__ = [
+    "MdsTuning",
     "SmacofResult",
     "classical_scaling",
     "smacof",
@@ -112,16 +113,31 @@ def _fix_signs(X):
     return X * s
 
 
-#: whether ``solver="auto"`` (and ``classic_mds``) use the device subspace solver on CUDA.  On
-#: since an NVIDIA H100 run (2026-12-13, bench/results/bench_smacof_cuda0_large_s3.md): at
-#: n = 15,000 it took 26.7 ms against host eigsh's 3.3 s, with a Procrustes residual of 4.8e-7
-#: relative to eigsh's configuration, and classic MDS of a 15k-vertex mesh end to end fell from
-#: 4.09 s to 0.43 s (gpu_quick_cuda_device_h100.json).  OpenCL devices use it too.
-SUBSPACE_ON_CUDA = True
+@dataclass(frozen=True)
+class MdsTuning:
+    """How the MDS solvers use a device; passed as ``tuning=``, hashable (part of cache keys).
+
+    Attributes
+    ----------
+    subspace_on_cuda : bool
+        ``solver="auto"`` of :func:`classical_scaling` (and the ``classic_mds``
+        row) runs the device subspace solver on CUDA, with the distance
+        matrix left on the device (OpenCL devices always do). Off: scipy
+        eigsh on the host.
+    smacof : canonforms.kernels.smacof.SmacofTuning, optional
+        The Guttman pass's tuning (None: its defaults).
+    """
+
+    subspace_on_cuda: bool = True
+    smacof: object = None
+
+    def subspace_for(self, dev) -> bool:
+        """Whether ``solver="auto"`` picks the device subspace solver on the resolved ``dev``."""
+        return dev.is_opencl or (dev.is_cuda and self.subspace_on_cuda)
 
 
 def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device=None, solver: str = "auto",
-                      max_iter: int = 500, tol: Tolerances = TOL):
+                      max_iter: int = 500, tol: Tolerances = TOL, tuning: MdsTuning | None = None):
     """Classical (Torgerson-Gower) scaling of a dissimilarity matrix.
 
     Parameters
@@ -143,13 +159,15 @@ def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device
         ``eigsh``).  ``"subspace"``: block subspace iteration with ``D2``
         resident on ``device`` (any device, the Warp CPU included).
         ``"auto"``: ``"subspace"`` when ``device`` (or the device of a
-        ``warp.array`` ``D``) is a CUDA or OpenCL device, else ``"eigsh"``;
-        ``device=None`` with a numpy ``D`` is always the host path.
+        ``warp.array`` ``D``) is an OpenCL device, or CUDA with
+        ``tuning.subspace_on_cuda``, else ``"eigsh"``; ``device=None`` with a
+        numpy ``D`` is always the host path.
     max_iter : int
         Subspace solver only: largest number of iterations (one pass over
         ``D2`` each) before :class:`RuntimeError` is raised.
     tol : Tolerances
         ``tol.subspace_rtol`` is the subspace solver's residual tolerance.
+    tuning : MdsTuning, optional
 
     Returns
     -------
@@ -200,7 +218,7 @@ def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device
             from ..kernels.device import resolve_device
 
             dev = resolve_device(device, like=D)
-            if dev.is_opencl or (dev.is_warp and dev.name != "cpu" and SUBSPACE_ON_CUDA):
+            if (MdsTuning() if tuning is None else tuning).subspace_for(dev):
                 solver = "subspace"
     if solver == "subspace":
         return _classical_scaling_device(D, n_components, squared=squared, device=device,
@@ -381,7 +399,7 @@ class SmacofResult:
     converged_: bool
 
 
-def _initial_configuration(D, init, n, n_components, random_state, tol, device=None):
+def _initial_configuration(D, init, n, n_components, random_state, tol, device=None, tuning=None):
     if init is None:
         # scikit-learn's random start: uniform in the unit cube
         rs = random_state if isinstance(random_state, np.random.RandomState) else np.random.RandomState(random_state)
@@ -394,7 +412,7 @@ def _initial_configuration(D, init, n, n_components, random_state, tol, device=N
         from ..kernels.device import resolve_device
 
         on_gpu = device is not None and not resolve_device(device).is_cpu
-        return classical_scaling(D, n_components, device=device if on_gpu else None, tol=tol)
+        return classical_scaling(D, n_components, device=device if on_gpu else None, tol=tol, tuning=tuning)
     X0 = np.asarray(init, dtype=np.float64)
     if X0.ndim != 2 or X0.shape[0] != n:
         raise ValueError(f"init must be ({n}, n_components), got shape {X0.shape}")
@@ -412,7 +430,7 @@ def _pad3(X):
 
 def smacof(D, *, n_components: int = 3, metric: bool = True, init=None, weights=None,
            max_iter: int = 100, rtol: float = 1e-3, random_state=None, device=None,
-           check_every: int | None = None, storage: str = "float32", tol: Tolerances = TOL) -> SmacofResult:
+           check_every: int | None = None, tol: Tolerances = TOL, tuning: MdsTuning | None = None) -> SmacofResult:
     """Stress majorisation (SMACOF) of a dissimilarity matrix, metric or non-metric.
 
     Parameters
@@ -445,11 +463,10 @@ def smacof(D, *, n_components: int = 3, metric: bool = True, init=None, weights=
     check_every : int, optional
         Passes between host reads of the on-device stopping flag (default 1
         on host devices, 10 on GPUs; it changes no result).
-    storage : {"float32", "float16"}
-        Metric MDS on a Warp device: how ``D`` is stored on the device
-        (float16 halves the bytes an update streams, about 2e-5 relative
-        error an update; see :class:`canonforms.kernels.smacof.GuttmanOperator`).
     tol : Tolerances
+    tuning : MdsTuning, optional
+        The classical start's solver choice and the Guttman pass's form
+        (defaults: the measured choices).
 
     Returns
     -------
@@ -496,19 +513,18 @@ def smacof(D, *, n_components: int = 3, metric: bool = True, init=None, weights=
     if k > 3:
         raise ValueError(f"smacof embeds in at most 3 dimensions, got n_components = {k}")
     if X0 is None:
-        X0 = _initial_configuration(D, init, n, k, random_state, tol, device)
+        X0 = _initial_configuration(D, init, n, k, random_state, tol, device, tuning)
     if weights is not None and not metric:
         raise ValueError("weights are supported for metric MDS only")
     dev = resolve_device(device)
     if check_every is None:
         check_every = 1 if dev.is_cpu else 10
 
+    st = None if tuning is None else tuning.smacof
     if metric:
-        op = GuttmanOperator(D, weights=weights, device=dev, max_iter=int(max_iter), storage=storage)
+        op = GuttmanOperator(D, weights=weights, device=dev, max_iter=int(max_iter), tuning=st)
     else:
-        if storage != "float32":
-            raise ValueError("storage='float16' applies to metric MDS only")
-        op = NonmetricOperator(D, device=dev, max_iter=int(max_iter))
+        op = NonmetricOperator(D, device=dev, max_iter=int(max_iter), tuning=st)
     X, hist, n_iter = op.run(_pad3(X0), max_iter=int(max_iter), rtol=float(rtol), check_every=int(check_every))
     raw = hist[:, 0]
     ss = hist[:, 1]

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from ._reduce import kahan_add
 from .device import opencl_context, opencl_program, resolve_device, warp
 
 wp = warp()
@@ -55,15 +56,6 @@ _vec16 = wp.types.vector(length=16, dtype=wp.float32)
 _VEC = {4: _vec4, 8: _vec8, 16: _vec16}
 
 
-@wp.func
-def _kahan_add(s: Any, c: Any, v: Any):
-    # compensated summation: c carries the low-order bits that s + v drops
-    y = v - c
-    t = s + y
-    c2 = (t - s) - y
-    return t, c2
-
-
 @wp.kernel
 def _block_matvec_rows(A: wp.array2d(dtype=wp.float32), X: wp.array(dtype=Any), Y: wp.array(dtype=Any)):
     # Y[i] = sum_j A[i, j] X[j] for the ROWS rows of this block
@@ -83,8 +75,8 @@ def _block_matvec_rows(A: wp.array2d(dtype=wp.float32), X: wp.array(dtype=Any), 
     j = lane
     while j < n:
         xj = X[j]
-        s0, c0 = _kahan_add(s0, c0, A[r0, j] * xj)
-        s1, c1 = _kahan_add(s1, c1, A[r1, j] * xj)
+        s0, c0 = kahan_add(s0, c0, A[r0, j] * xj)
+        s1, c1 = kahan_add(s1, c1, A[r1, j] * xj)
         j += stride
     t0 = wp.tile_sum(wp.tile(s0 - c0, preserve_type=True))
     t1 = wp.tile_sum(wp.tile(s1 - c1, preserve_type=True))

@@ -26,10 +26,9 @@ fuse and reorder the three products: there the agreement is to float32
 rounding of each projection (relative ~1e-7 at most, far less on average).
 
 Warp's CPU backend runs tile launches with one thread per block, so there
-each rotation is one sequential loop over the faces; that single pass still
-beats numpy's broadcast products, which make several passes (29,928 faces x
-512 rotations: 43 vs 167 ms on a 2-core box), so it is the host default too
-(``retrieval.pose._use_device_scorer``).
+each rotation is one sequential loop over the faces; that single pass
+beats numpy's broadcast products, which make several passes over the faces,
+so it is the host default too (``retrieval.pose._use_device_scorer``).
 """
 
 from __future__ import annotations

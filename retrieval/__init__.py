@@ -1,4 +1,4 @@
-"""canonforms.retrieval: pose normalisation, CM-BOF, 3D spatial pyramids, PSB metrics, data sets."""
+"""canonforms.retrieval: pose normalisation, the CM-BOF framework, PSB metrics, data sets (loaders, generator)."""
 
 from .metrics import evaluate, RetrievalScores
 from .psb import read_cla, write_cla, read_psb_matrix, write_psb_matrix

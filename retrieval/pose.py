@@ -41,6 +41,7 @@ from canonforms.canon.meshops import normalize
 
 __all__ = [
     "Pose",
+    "PoseTuning",
     "surface_centroid",
     "surface_moments",
     "normalise",
@@ -54,7 +55,7 @@ __all__ = [
 
 POSE_METHODS = ("auto", "pca", "rectilinearity")
 #: where the rectilinearity search scores its rotations: "auto" (the device's
-#: kernel on the Warp CPU and OpenCL, and on CUDA with DEVICE_SCORER_ON_CUDA;
+#: kernel on the Warp CPU and OpenCL, and on CUDA with ``PoseTuning.device_scorer_on_cuda``;
 #: numpy otherwise), "numpy", "device" (the kernel on whatever ``device`` is)
 SCORERS = ("auto", "numpy", "device")
 
@@ -328,8 +329,7 @@ def _scores(N, R):
     few rotations: one matrix product.  Many: three broadcast multiply-adds
     over blocks of columns, single-threaded, not a BLAS product: a
     multi-threaded BLAS call on this skinny shape slows down several times
-    when the cores are busy (measured 16 ms against 5 ms for 1024 x 1539 on
-    a loaded 2-core machine).
+    when the cores are busy.
     """
     k = R.shape[0]
     M = R.reshape(3 * k, 3).T.astype(N.dtype)  # (3, 3k)
@@ -348,14 +348,23 @@ def _scores(N, R):
     return out.reshape(k, 3).sum(axis=1)
 
 
-#: whether scorer="auto" sends the rotation scores to the device on CUDA.  On since an NVIDIA
-#: H100 run (2026-12-13): tests/test_pose_kernel.py passed on cuda:0, and CM-BOF's pose stage
-#: took 27 ms a model against 88 ms with the numpy scorer (the GPU box's Warp has no CPU compiler,
-#: so the host default there is numpy).
-DEVICE_SCORER_ON_CUDA = True
+@dataclass(frozen=True)
+class PoseTuning:
+    """Where the pose search runs; passed as ``tuning=``, hashable.
+
+    Attributes
+    ----------
+    device_scorer_on_cuda : bool
+        ``scorer="auto"`` on CUDA scores the candidate rotations with the
+        device kernel (:class:`canonforms.kernels.pose.ProjectedAreaScorer`)
+        instead of numpy. On the Warp CPU and OpenCL ``"auto"`` always uses
+        the kernel (faster than numpy's broadcast products there).
+    """
+
+    device_scorer_on_cuda: bool = True
 
 
-def _use_device_scorer(device, scorer: str) -> bool:
+def _use_device_scorer(device, scorer: str, tuning: PoseTuning | None = None) -> bool:
     """Whether the rotation scores go to :class:`canonforms.kernels.pose.ProjectedAreaScorer`."""
     if scorer not in SCORERS:
         raise ValueError(f"scorer must be one of {SCORERS}, got {scorer!r}")
@@ -363,12 +372,9 @@ def _use_device_scorer(device, scorer: str) -> bool:
         return scorer == "device"
     from canonforms.kernels.device import resolve_device
 
-    # the Warp CPU and OpenCL: measured faster than numpy's broadcast products on the host
-    # (one pass over the faces; pose of a 4k-face model 40.8 -> 23.0 ms, 30k faces 102.9 -> 87.0
-    # ms on a 2-core box, the same rotations); CUDA only once a GPU run has shown the kernel
-    # right (DEVICE_SCORER_ON_CUDA)
+    # the Warp CPU and OpenCL: one pass over the faces, faster than numpy's broadcast products
     dev = resolve_device(device)
-    return dev.is_opencl or dev.is_cpu or DEVICE_SCORER_ON_CUDA
+    return dev.is_opencl or dev.is_cpu or (PoseTuning() if tuning is None else tuning).device_scorer_on_cuda
 
 
 def _score_functions(N32, ranges, device, use_device: bool):
@@ -499,6 +505,7 @@ def rectilinearity_rotation(
     max_faces: int | None = 1024,
     device=None,
     scorer: str = "auto",
+    tuning: PoseTuning | None = None,
 ) -> np.ndarray:
     """Rotation minimising the projected face area (maximising rectilinearity).
 
@@ -534,14 +541,16 @@ def rectilinearity_rotation(
         With ``scorer="auto"``: the float32 scoring of many rotations (global
         stage, refinement, ranking on all faces) runs on this device's
         kernel (:class:`canonforms.kernels.pose.ProjectedAreaScorer`, the
-        face vectors uploaded once) on the Warp CPU and OpenCL (measured
-        faster than numpy there), and on CUDA while ``DEVICE_SCORER_ON_CUDA``
-        is set (on; checked and timed on an H100); numpy otherwise.
+        face vectors uploaded once) on the Warp CPU and OpenCL (faster than
+        numpy there), and on CUDA with
+        ``tuning.device_scorer_on_cuda`` (the default); numpy otherwise.
     scorer : {"auto", "numpy", "device"}
         ``"device"`` forces the kernel on ``device``, ``"numpy"`` forbids it.  Both give the same scores but for the
         float64 summation order (and float32 rounding where numpy scores a
         few rotations by a BLAS product), so the same rotation unless two
         candidates tie to that precision.  The float64 polish stays in numpy.
+    tuning : PoseTuning, optional
+        Whether ``scorer="auto"`` uses the kernel on CUDA (default: yes).
 
     Returns
     -------
@@ -581,7 +590,7 @@ def rectilinearity_rotation(
         raise ValueError(f"n_samples and n_starts must be >= 1, got {n_samples}, {n_starts}")
     if not tol > 0:
         raise ValueError(f"tol must be > 0, got {tol}")
-    use_device = _use_device_scorer(device, scorer)
+    use_device = _use_device_scorer(device, scorer, tuning)
     rng = random_state if isinstance(random_state, np.random.Generator) else np.random.default_rng(random_state)
     c, A = _areas(V, F)
     N = 0.5 * c  # (m, 3) area-weighted normals
@@ -708,6 +717,7 @@ def pose_normalise(
     n_samples: int | None = None,
     n_starts: int | None = None,
     scorer: str = "auto",
+    tuning: PoseTuning | None = None,
 ) -> tuple[Mesh, Pose]:
     """Normalise ``mesh`` and bring it into the CM-BOF pose.
 
@@ -728,6 +738,8 @@ def pose_normalise(
         the same pose.
     scorer : {"auto", "numpy", "device"}
         Passed to :func:`rectilinearity_rotation` with ``device``.
+    tuning : PoseTuning, optional
+        Passed to :func:`rectilinearity_rotation`.
 
     Returns
     -------
@@ -748,7 +760,8 @@ def pose_normalise(
     if method in ("auto", "rectilinearity"):
         kw = {k: v for k, v in (("n_samples", n_samples), ("n_starts", n_starts)) if v is not None}
         cands["rectilinearity"] = rectilinearity_rotation(X, F, random_state=random_state, start=R_pca,
-                                                          device=device, scorer=scorer, **kw)
+                                                          device=device, scorer=scorer, tuning=tuning,
+                                                          **kw)
     coverage: dict[str, int] = {}
     if len(cands) > 1:
         # both candidates' three views in one render call

@@ -234,16 +234,25 @@ def test_subspace_rejects_bad_warp_input(tube_D, wdev):
         classical_scaling(asym, 3, device=wdev, solver="subspace")
 
 
-def test_classic_mds_gpu_path_matches_host(device, tube_D, monkeypatch):
+def test_classic_mds_gpu_path_matches_host(device, tube_D):
     # the on-device classic_mds path exists for CUDA only (elsewhere classic_mds is the host path)
     if not device.startswith("cuda"):
         pytest.skip("classic_mds keeps D on the device only on CUDA")
-    import canonforms.canon.mds as mds
-
     m, _D = tube_D
-    # reference: the same geodesics, classical scaling by host eigsh (the flag off)
-    monkeypatch.setattr(mds, "SUBSPACE_ON_CUDA", False)
-    Xh = canonical_form(m, "classic_mds", device=device).V
-    monkeypatch.setattr(mds, "SUBSPACE_ON_CUDA", True)  # what this test is here to check
-    Xg = canonical_form(m, "classic_mds", device=device).V
+    # reference: the same geodesics, classical scaling by host eigsh
+    Dh = geodesic_distances(m.V, m.F, device=device)
+    Xh = classical_scaling(Dh, 3, solver="eigsh")
+    Xg = canonical_form(m, "classic_mds", device=device).V  # D kept on the device, subspace solver
     assert _procrustes_residual(Xh, Xg) < 1e-4 * np.abs(Xh).max()
+
+
+def test_mds_tuning_picks_the_solver():
+    # the CUDA choice of solver="auto" is the tuning's; OpenCL always runs the subspace solver
+    from canonforms.kernels.device import Device
+
+    cuda, ocl, cpu = Device("warp", "cuda:0", 0), Device("opencl", "opencl:0", 0), Device("warp", "cpu", 0)
+    assert mds.MdsTuning().subspace_for(cuda) and mds.MdsTuning().subspace_for(ocl)
+    assert not mds.MdsTuning(subspace_on_cuda=False).subspace_for(cuda)
+    assert mds.MdsTuning(subspace_on_cuda=False).subspace_for(ocl)
+    assert not mds.MdsTuning().subspace_for(cpu)
+    assert hash(mds.MdsTuning()) == hash(mds.MdsTuning())

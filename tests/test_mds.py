@@ -1,4 +1,4 @@
-"""MDS solvers (canon/mds.py) and the registered MDS methods (canon/methods/mds.py)."""
+"""MDS solvers (canon/mds.py) and the registered MDS methods (canon/methods/geodesic_mds.py)."""
 
 from __future__ import annotations
 

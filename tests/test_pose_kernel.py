@@ -145,9 +145,13 @@ def test_scorer_choice():
     assert pose_mod._use_device_scorer("cpu", "auto") is True
     assert pose_mod._use_device_scorer("cpu", "device") is True
     assert pose_mod._use_device_scorer("cuda:0" if _has_cuda() else "cpu", "numpy") is False
-    # CUDA follows the switch (off until a GPU run has checked the kernel)
+    # CUDA follows the tuning (the kernel by default)
     if _has_cuda():
-        assert pose_mod._use_device_scorer("cuda:0", "auto") is pose_mod.DEVICE_SCORER_ON_CUDA
+        assert pose_mod._use_device_scorer("cuda:0", "auto") is True
+        off = pose_mod.PoseTuning(device_scorer_on_cuda=False)
+        assert pose_mod._use_device_scorer("cuda:0", "auto", off) is False
+        assert pose_mod._use_device_scorer("cuda:0", "device", off) is True
+    assert pose_mod._use_device_scorer("cpu", "auto", pose_mod.PoseTuning(device_scorer_on_cuda=False)) is True
     from canonforms.kernels.device import available_backends
 
     if any(b.startswith("opencl") for b in available_backends()):

@@ -1,4 +1,4 @@
-"""Guttman-transform kernel (kernels/smacof.py, kernels/cl/smacof.cl) against a float64 numpy reference."""
+"""Guttman-transform kernels (kernels/smacof/, kernels/cl/smacof.cl) against a float64 numpy reference."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from canonforms.kernels.smacof import (
-    BLOCK,
-    ROWS,
+    GUTTMAN_ROWS as ROWS,
+    GUTTMAN_THREADS as BLOCK,
     GuttmanOperator,
     NonmetricOperator,
     SortedPairs,
@@ -86,24 +86,6 @@ def test_accuracy_at_larger_n(device, rng):
     assert err < 1e-5, err
     assert abs(s - sr) / sr < 1e-5
     assert abs(q - qr) / qr < 1e-5
-
-
-@pytest.mark.parametrize("n", [BLOCK - 1, BLOCK + 1])
-def test_float16_storage_step(device, rng, n):
-    if device.startswith("opencl"):
-        with pytest.raises(ValueError, match="float16"):
-            GuttmanOperator(_problem(rng, 4), device=device, storage="float16")
-        return
-    D = _problem(rng, n) * 50.0  # beyond float16's unit range: the stored matrix is scaled
-    X = rng.normal(size=(n, 3)) * 50.0
-    Xr, sr, qr = _reference_step(D, X)
-    Xn, s, q = GuttmanOperator(D, device=device, max_iter=1, storage="float16").step(X)
-    err = np.abs(Xn - Xr).max() / np.abs(Xr).max()
-    # each dissimilarity rounded to 11 bits (relative error up to 2.4e-4); the rounding errors average
-    # out along a row: measured err 2.5e-5 (n = 255) / 1.9e-5 (n = 1000), stress 6e-6 / 6e-7
-    assert err < 2e-4, err
-    assert s == pytest.approx(sr, rel=1e-4)
-    assert q == pytest.approx(qr, rel=1e-5)  # sum d^2 does not read D
 
 
 def test_run_matches_repeated_steps_and_stops_by_rule(device, rng):
@@ -360,18 +342,16 @@ def test_nonmetric_bad_input(rng):
         op.run(np.zeros((6, 3)), max_iter=4)
 
 
-#: (rows, unroll, compensated, fast_math, max_registers): the CPU build, the CUDA default and the
-#: CUDA variants bench_smacof.py --large times
-PASS_VARIANTS = [(4, 1, True, False, None), (4, 1, False, False, None), (4, 1, False, True, None),
-                 (4, 1, True, True, None), (2, 2, False, True, None), (4, 4, False, True, None),
-                 (8, 2, False, True, None),
-                 (4, 2, False, True, 128)]
+#: (rows, unroll, compensated, fast_math): the CPU build, the CUDA default and the CUDA forms
+#: bench_smacof.py --large times
+PASS_VARIANTS = [(4, 1, True, False), (4, 1, False, False), (4, 1, False, True),
+                 (4, 1, True, True), (2, 2, False, True), (4, 4, False, True), (8, 2, False, True)]
 
 
 @pytest.mark.parametrize("n", [2 * BLOCK + ROWS + 1, 2000])
 def test_guttman_pass_variants(device, rng, n):
     """Every compile-time form of the pass (rows a block, unrolled columns, plain or compensated
-    sums, fast math, a register cap) against numpy.
+    sums, fast math) against numpy.
 
     On the Warp CPU a thread walks the whole row, the hardest case for the plain sum; fast math
     compiles with -ffast-math there, with approximate sqrt and division on CUDA.  n = 517 leaves
@@ -388,17 +368,62 @@ def test_guttman_pass_variants(device, rng, n):
     Xr, sr, qr = _reference_step(D, X)
     Dw = wp.array(D.astype(np.float32), dtype=wp.float32, device=device)
     Xw = wp.array(X.astype(np.float32), dtype=wp.vec3, device=device)
-    for rows, unroll, compensated, fast, regs in PASS_VARIANTS:
-        kern = sm.guttman_pass_kernel(rows, unroll, compensated, fast, False, regs)
+    for rows, unroll, compensated, fast in PASS_VARIANTS:
+        kern = sm.guttman_pass_kernel(rows, unroll, compensated, fast)
         out = wp.zeros(n, dtype=wp.vec3, device=device)
         rowstat = wp.zeros((n, 2), dtype=wp.float32, device=device)
         state = wp.array(np.array([-1], np.int32), dtype=wp.int32, device=device)
         wp.launch_tiled(kern, dim=[(n + rows - 1) // rows], block_dim=BLOCK, device=device, inputs=[
-            Dw, 1.0, wp.zeros((1, 1), dtype=wp.float32, device=device), 0, Xw, 1.0 / n, state, out, rowstat])
+            Dw, wp.zeros((1, 1), dtype=wp.float32, device=device), 0, Xw, 1.0 / n, state, out, rowstat])
         Xn = out.numpy().astype(np.float64)
         st = rowstat.numpy().astype(np.float64).sum(axis=0)
         err = np.abs(Xn - Xr).max() / np.abs(Xr).max()
-        key = (rows, unroll, compensated, fast, regs)
+        key = (rows, unroll, compensated, fast)
         assert err < 1e-5, (key, err)
         assert 0.5 * st[0] == pytest.approx(sr, rel=1e-5), key
         assert 0.5 * st[1] == pytest.approx(qr, rel=1e-5), key
+
+
+def test_backends_satisfy_the_protocol(device):
+    """Both backends implement SmacofBackend with the protocol's signatures; only Warp has the
+    pair-list form (PairsBackend); the operators take a SmacofTuning and reject anything else."""
+    import inspect
+
+    from canonforms.kernels.device import resolve_device
+    from canonforms.kernels.smacof import PairsBackend, SmacofBackend, SmacofTuning, backend_for
+
+    dev = resolve_device(device)
+    be = backend_for(dev, 8, SmacofTuning())
+    assert isinstance(be, SmacofBackend)
+    assert isinstance(be, PairsBackend) == dev.is_warp
+    proto = PairsBackend if dev.is_warp else SmacofBackend
+    names = [m for m in dir(proto) if not m.startswith("_") and callable(getattr(proto, m))]
+    assert len(names) >= 25
+    for name in names:
+        want = list(inspect.signature(getattr(proto, name)).parameters)
+        got = list(inspect.signature(getattr(type(be), name)).parameters)
+        assert got == want, (type(be).__name__, name, got, want)
+    with pytest.raises(ValueError, match="tuning"):
+        GuttmanOperator(np.ones((4, 4)) - np.eye(4), device=device, tuning={"fast_math": False})
+    with pytest.raises(ValueError, match="cuda_threads"):
+        SmacofTuning(cuda_threads=100)
+    with pytest.raises(ValueError, match="isotonic_on_cuda"):
+        SmacofTuning(isotonic_on_cuda="gpu")
+    if dev.is_opencl:
+        with pytest.raises(ValueError, match="mode 2"):
+            be.nm_pava(1.0, mode=2)
+
+
+def test_tuning_changes_no_result(device, rng):
+    """Tuning picks builds and launch forms, not results: the default and another CUDA form agree
+    to float32 rounding (on host devices both run the same compensated pass)."""
+    from canonforms.kernels.smacof import SmacofTuning
+
+    n = 300
+    D = _problem(rng, n)
+    X = rng.normal(size=(n, 3))
+    a = GuttmanOperator(D, device=device, max_iter=1).step(X)
+    b = GuttmanOperator(D, device=device, max_iter=1,
+                        tuning=SmacofTuning(fast_math=False, cuda_rows=2, cuda_unroll=2, cuda_threads=128)).step(X)
+    assert np.abs(a[0] - b[0]).max() <= 1e-5 * np.abs(a[0]).max()
+    assert a[1] == pytest.approx(b[1], rel=1e-5)

@@ -5,5 +5,5 @@ with ``@register``.  Keep the import order = the paper's table order.
 """
 
 from . import original  # noqa: F401  (registers "original")
-from . import mds  # noqa: F401  (registers the MDS rows: classic, fast, LS, non-metric, accelerated)
+from . import geodesic_mds  # noqa: F401  (registers the MDS rows: classic, fast, LS, non-metric, accelerated)
 from . import spectral  # noqa: F401  (registers "gps")

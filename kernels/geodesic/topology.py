@@ -78,7 +78,7 @@ def _stable_order(keys: np.ndarray, bound: int) -> np.ndarray:
 
     Sorts the unique composite keys ``key * len + position`` with numpy's
     (unstable, SIMD) sort, which gives exactly the stable order; int32
-    composites where they fit.  About 10x faster than the stable argsort.
+    composites where they fit (much faster than the stable argsort).
     """
     L = keys.shape[0]
     if L == 0 or bound * L >= 2**62:
@@ -94,7 +94,7 @@ def _stable_order(keys: np.ndarray, bound: int) -> np.ndarray:
 
 def _sorted_unique(a: np.ndarray) -> np.ndarray:
     """``np.unique`` of a 1-D int array (sorted), by a sort and a neighbour compare (numpy's
-    hash-based unique was 10-20x slower on 100k keys)."""
+    hash-based unique is much slower on large key sets)."""
     a = np.sort(a)
     if a.size > 1:
         keep = np.empty(a.shape, dtype=bool)
@@ -114,7 +114,7 @@ def _spread_bits(q: np.ndarray) -> np.ndarray:
 
 def _morton_order(V: np.ndarray) -> np.ndarray:
     """Vertex order along a 3D Z-curve: consecutive vertices form compact surface patches."""
-    # on coordinate rows: numpy's min/max down the short axis of (n, 3) are 10x slower
+    # on coordinate rows: numpy's min/max down the short axis of (n, 3) are much slower
     X = np.ascontiguousarray(V.T)
     lo = X.min(axis=1)
     span = max(float((X.max(axis=1) - lo).max()), 1e-300)

@@ -98,28 +98,25 @@ def classic_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", simpli
     ----------
     mesh : Mesh
     device : None or str
-        Geodesics run there.  On CUDA with
-        ``canonforms.canon.mds.SUBSPACE_ON_CUDA`` (on; measured on an H100;
-        ``"fmm"``/``"graph"`` geodesics of a connected mesh) the float32
-        distance matrix stays on the device and classical scaling runs there
-        too (block subspace iteration, see
-        :func:`canonforms.canon.mds.classical_scaling`); otherwise the matrix
-        comes to the host and the eigensolver is scipy eigsh.
+        Geodesics run there.  On CUDA (with the default
+        :class:`canonforms.canon.mds.MdsTuning`, ``"fmm"``/``"graph"``
+        geodesics of a connected mesh) the float32 distance matrix stays on
+        the device and classical scaling runs there too (block subspace
+        iteration, see :func:`canonforms.canon.mds.classical_scaling`);
+        otherwise the matrix comes to the host and the eigensolver is scipy eigsh.
     geodesic_method : {"fmm", "heat", "graph"}
     simplify_to : int, optional
         Compute on a simplification to about this many vertices (the paper used 2,000).
     """
     _check_common(geodesic_method, simplify_to)
     from ...kernels.device import resolve_device
-    from ..mds import classical_scaling
+    from ..mds import MdsTuning, classical_scaling
 
     dev = resolve_device(device)
+    on_device = dev.is_cuda and MdsTuning().subspace_on_cuda
 
     def embed(V, F):
-        from .. import mds as _mds
-
-        if (dev.is_warp and not dev.is_cpu and _mds.SUBSPACE_ON_CUDA and geodesic_method != "heat"
-                and _connected(V, F)):
+        if on_device and geodesic_method != "heat" and _connected(V, F):
             from ..geodesics import geodesic_distances
 
             # a connected mesh has no inf to replace (finite_distances is the identity): keep D on the GPU
@@ -165,14 +162,12 @@ def fast_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", n_pivot_i
 
 @register("ls_mds", label="LS MDS")
 def ls_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", max_iter: int = 100,
-           rtol: float = 1e-3, simplify_to=None, storage: str = "float32"):
+           rtol: float = 1e-3, simplify_to=None):
     """Least-squares MDS: metric SMACOF with unit weights on all-pairs geodesics.
 
     Starts from classical scaling and stops by Pickup's rule
     ``stress(k-1)/stress(k) - 1 < rtol`` (1e-3) or after ``max_iter`` (100)
-    updates, the TOSCA defaults the benchmark used.  ``storage="float16"``
-    keeps the geodesic matrix in half precision on a Warp device (half the
-    bytes an update streams on a GPU; about 2e-5 relative error an update).
+    updates, the TOSCA defaults the benchmark used.
     """
     _check_common(geodesic_method, simplify_to)
     from ..mds import smacof
@@ -180,7 +175,7 @@ def ls_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", max_iter: i
     def embed(V, F):
         D = _all_pairs(V, F, geodesic_method, device)
         return smacof(D, n_components=3, metric=True, init="classical", max_iter=max_iter, rtol=rtol,
-                      device=device, storage=storage).embedding_
+                      device=device).embedding_
 
     return _with_simplification(mesh, simplify_to, embed)
 
