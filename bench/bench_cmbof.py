@@ -40,8 +40,6 @@ import argparse
 import datetime as _dt
 import json
 import os
-import platform
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -49,6 +47,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+
+import common  # noqa: E402
+from common import bumps, device_name, icosphere, stats, uv_sphere_mesh, versions  # noqa: E402
 
 
 def _need_cv2():
@@ -63,45 +65,16 @@ def _need_cv2():
 
 # ----------------------------------------------------------------------------- meshes
 
-def _icosphere(sub: int):
-    """Unit icosphere by repeated midpoint subdivision (numpy only)."""
-    t = (1 + 5 ** 0.5) / 2
-    V = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
-                  [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
-    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
-                  [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
-                  [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
-    V /= np.linalg.norm(V, axis=1, keepdims=True)
-    for _ in range(sub):
-        E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-        E, inv = np.unique(E, axis=0, return_inverse=True)
-        inv = inv.reshape(3, -1).T + len(V)
-        M = V[E[:, 0]] + V[E[:, 1]]
-        V = np.concatenate([V, M / np.linalg.norm(M, axis=1, keepdims=True)])
-        a, b, c = F.T
-        ab, bc, ca = inv.T
-        F = np.concatenate([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c], np.c_[ab, bc, ca]])
-    return V, F
-
-
-def _bumps(V, seed, k=5, width=0.3):
-    rng = np.random.default_rng(seed)
-    C = rng.normal(size=(k, 3))
-    C /= np.linalg.norm(C, axis=1, keepdims=True)
-    a = rng.uniform(0.25, 0.6, k)
-    return 1 + (a * np.exp(-((V[:, None] - C[None]) ** 2).sum(-1) / (2 * width**2))).sum(1)
-
-
 def fallback_dataset(n_classes=6, per_class=5):
     """Bumpy spheres: a class is a bump pattern, its members jitter bump heights and stretch."""
     from canonforms.canon import Mesh
 
-    V0, F = _icosphere(4)
+    V0, F = icosphere(4)
     meshes, labels = [], []
     for c in range(n_classes):
         for j in range(per_class):
             rng = np.random.default_rng(1000 * c + j)
-            r = 1 + (_bumps(V0, c) - 1) * (1 + 0.1 * rng.standard_normal())
+            r = 1 + (bumps(V0, c) - 1) * (1 + 0.1 * rng.standard_normal())
             axes = np.array([1.0, 0.8, 0.6]) * (1 + 0.05 * rng.standard_normal(3))
             meshes.append(Mesh(V0 * r[:, None] * axes, F, name=f"bumpy{c}_{j}"))
             labels.append(f"bumpy{c}")
@@ -130,44 +103,10 @@ def dataset(n_models: int | None):
     return meshes, labels, name
 
 
-def uv_sphere_mesh(n_faces=30000, seed=0):
-    """A bumpy uv sphere with about ``n_faces`` triangles (evenly spaced rings)."""
-    from canonforms.canon import Mesh
-
-    n_lat = int(round((n_faces / 4) ** 0.5))
-    n_lon = 2 * n_lat
-    th = np.linspace(0, np.pi, n_lat + 1)[1:-1]
-    ph = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
-    T, P = np.meshgrid(th, ph, indexing="ij")
-    V = np.c_[np.sin(T).ravel() * np.cos(P).ravel(), np.sin(T).ravel() * np.sin(P).ravel(), np.cos(T).ravel()]
-    V = np.concatenate([[[0, 0, 1]], V, [[0, 0, -1]]])
-    idx = lambda i, j: 1 + i * n_lon + (j % n_lon)  # noqa: E731
-    F = []
-    for j in range(n_lon):
-        F.append((0, idx(0, j), idx(0, j + 1)))
-        F.append((len(V) - 1, idx(n_lat - 2, j + 1), idx(n_lat - 2, j)))
-    for i in range(n_lat - 2):
-        for j in range(n_lon):
-            a, b, c, d = idx(i, j), idx(i, j + 1), idx(i + 1, j), idx(i + 1, j + 1)
-            F += [(a, c, b), (b, c, d)]
-    F = np.asarray(F)
-    return Mesh(V * _bumps(V, seed)[:, None] * [1.0, 0.8, 0.6], F, name=f"uvsphere{len(F)}")
-
-
-# ----------------------------------------------------------------------------- helpers
-
-def stats(xs):
-    xs = [float(x) for x in xs]
-    return {"median": statistics.median(xs), "min": min(xs), "max": max(xs), "n": len(xs)}
-
-
 def timed(fn, repeat):
-    out, ts = None, []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        ts.append(time.perf_counter() - t0)
-    return out, stats(ts)
+    """(last result, :func:`common.stats` of the wall times) of ``repeat`` runs."""
+    t = common.timed(fn, repeat)
+    return t.out, stats(t.times)
 
 
 def _view_distance_sum(Ha, Hb):
@@ -286,41 +225,6 @@ def pose_scorer_timing(mesh, dev, repeat, ks=(512, 16)):
     return out
 
 
-def versions():
-    import scipy
-
-    v = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-         "platform": platform.platform(), "cpu_count": os.cpu_count()}
-    try:
-        import cv2
-
-        v["opencv"] = cv2.__version__
-    except ImportError:
-        v["opencv"] = None
-    try:
-        import warp
-
-        v["warp"] = warp.__version__
-    except ImportError:
-        v["warp"] = None
-    return v
-
-
-def device_name(device):
-    from canonforms.kernels import resolve_device
-
-    d = resolve_device(device)
-    if d.backend == "warp" and d.name.startswith("cuda"):
-        import warp as wp
-
-        return f"{d.name} ({wp.get_device(d.name).name})"
-    if d.backend == "opencl":
-        from canonforms.kernels.device import opencl_context
-
-        return f"{d.name} ({opencl_context(d.index)[2].name.strip()})"
-    return f"{d.name} ({platform.processor() or platform.machine()}, Warp CPU: one thread a launch)"
-
-
 # ----------------------------------------------------------------------------- main
 
 def main(argv=None):
@@ -351,7 +255,7 @@ def main(argv=None):
     dname = device_name(dev)
     print(f"device: {dname}", flush=True)
     report = {"date": _dt.datetime.now().isoformat(timespec="seconds"), "device": dev, "device_name": dname,
-              "versions": versions(), "settings": {"resolution": args.resolution, "n_words": args.n_words,
+              "versions": versions("opencv-python-headless", "scikit-learn"), "settings": {"resolution": args.resolution, "n_words": args.n_words,
                                                    "codebook": "random", "max_features_per_view": 200}}
 
     meshes, labels, dsname = dataset(args.n_models)

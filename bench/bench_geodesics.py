@@ -1,6 +1,6 @@
 """Micro-benchmark: all-pairs geodesic distances, canonforms against its CPU peers.
 
-Meshes (numpy-built, see ``meshes_geodesic.py``): icospheres (2,562 / 10,242
+Meshes (numpy-built, see ``common.py``): icospheres (2,562 / 10,242
 vertices), an evenly meshed bent tube at each ``--sizes`` n, and the tube
 decimated to 2,000 vertices with fast-simplification (irregular triangles).
 
@@ -25,7 +25,7 @@ appended to the Markdown.  Each variant is guarded: one failing is recorded,
 the rest still run; variants still to run after ``--budget-s`` are skipped.
 
 Peers that are not installed are skipped with a note.  Exact references and
-the decimated mesh are saved to ``bench/results/ref_geodesic_<mesh>.npz`` by a
+the decimated mesh are saved to ``tests/data/ref_geodesic_<mesh>.npz`` by a
 run that has pygeodesic/fast-simplification, and loaded by one that has not
 (the GPU machine).
 
@@ -46,7 +46,6 @@ import os
 import platform
 import statistics
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -54,77 +53,26 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(HERE.parent.parent))  # not needed when canonforms is installed
+#: exact-geodesic references (pygeodesic), shared with the tests
+REFS = HERE.parent / "tests" / "data"
 
-from meshes_geodesic import bent_tube, decimate, icosphere  # noqa: E402
-
-
-# ----------------------------------------------------------------------------- measuring
-
-class PeakRSS:
-    """Peak growth of the resident set during a block, sampled by a thread."""
-
-    def __init__(self, interval=0.01):
-        self.interval = interval
-        self.peak = 0
-
-    @staticmethod
-    def rss() -> int:
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-
-    def __enter__(self):
-        self.base = self.rss()
-        self.peak = self.base
-        self._stop = threading.Event()
-
-        def run():
-            while not self._stop.is_set():
-                self.peak = max(self.peak, self.rss())
-                time.sleep(self.interval)
-
-        self._t = threading.Thread(target=run, daemon=True)
-        self._t.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._t.join()
-        self.peak = max(self.peak, self.rss())
-        self.bytes = self.peak - self.base
+import common  # noqa: E402
+from common import bent_tube, decimate, device_name, have, icosphere, versions  # noqa: E402
 
 
 def timed(fn, repeat, sync=None, cpu=None):
-    """Run ``fn`` ``repeat`` times: (last result, wall times, peak RSS growth); CPU times of the
-    process are appended to ``cpu`` (the 2-core box is shared: CPU time is the fairer number
-    for single-threaded peers)."""
-    times, mem, out = [], 0, None
-    for _ in range(repeat):
-        out = None
-        with PeakRSS() as m:
-            c0 = time.process_time()
-            t0 = time.perf_counter()
-            out = fn()
-            if sync:
-                sync()
-            times.append(time.perf_counter() - t0)
-            if cpu is not None:
-                cpu.append(time.process_time() - c0)
-        mem = max(mem, m.bytes)
-    return out, times, mem
+    """:func:`common.timed` as this script reports it: (last result, wall times, peak RSS growth);
+    the process's CPU times are appended to ``cpu`` (the fairer number for single-threaded peers
+    on a shared box)."""
+    t = common.timed(fn, repeat, sync=sync, memory=True)
+    if cpu is not None:
+        cpu.extend(t.cpu_times)
+    return t.out, t.times, t.peak_rss
 
 
 def rel_err(D, ref):
     mask = ref > 0
     return float(np.mean(np.abs(D - ref)[mask] / ref[mask]))
-
-
-def have(mod):
-    try:
-        __import__(mod)
-        return True
-    except Exception:  # an installed but broken peer is also "missing"
-        return False
 
 
 # ----------------------------------------------------------------------------- meshes and references
@@ -140,7 +88,7 @@ def build_meshes(sizes, out_dir):
         V, F = bent_tube(k)
         meshes.append((f"tube_{len(V)}", V, F))
     if 2000 in sizes:
-        ref = out_dir / "ref_geodesic_tube_dec_2000.npz"
+        ref = REFS / "ref_geodesic_tube_dec_2000.npz"
         if have("fast_simplification"):
             V, F = decimate(*bent_tube(8000), 2000)
         elif ref.is_file():
@@ -169,7 +117,7 @@ def reference(name, V, F, n_ref, out_dir, seed=0):
     fingerprint; only a mesh that cannot be rebuilt without fast-simplification
     (``tube_dec``) stores its vertices and faces too.
     """
-    path = out_dir / f"ref_geodesic_{name}.npz"
+    path = REFS / f"ref_geodesic_{name}.npz"
     rng = np.random.default_rng(seed)
     src = np.sort(rng.choice(len(V), size=min(n_ref, len(V)), replace=False))
     fp = fingerprint(V, F)
@@ -196,7 +144,7 @@ def reference(name, V, F, n_ref, out_dir, seed=0):
 def _sync(solver):
     from canonforms.kernels.device import warp
 
-    if solver.device.is_warp and solver.device.name != "cpu":
+    if solver.device.is_cuda:
         warp().synchronize_device(solver.device.name)
 
 
@@ -299,13 +247,12 @@ def _rows_of(K, prop, topo, src):
 
 
 def parse_variant(text):
-    """``SCHEDULE[:INNER[:DELTA_EDGES[:CHECK_EVERY]]][+precise][+nograph][+regsN]`` -> dict.
+    """``SCHEDULE[:INNER[:DELTA_EDGES[:CHECK_EVERY]]][+precise][+nograph]`` -> dict.
 
     ``+precise``: the update kernels without fast math; ``+nograph``: sweeps launched one by
-    one instead of replayed as a captured CUDA graph; ``+regs64`` (96, 128): the ``lanes``
-    kernel with that register cap (the module flags, for this variant)."""
+    one instead of replayed as a captured CUDA graph (both through :func:`variant_tuning`)."""
     text, *flags = text.split("+")
-    bad = set(flags) - {"precise", "nograph", "regs64", "regs96", "regs128"}
+    bad = set(flags) - {"precise", "nograph"}
     if bad:
         raise ValueError(f"unknown variant flags {sorted(bad)} in {text!r}")
     parts = text.split(":")
@@ -327,15 +274,23 @@ def variant_label(v):
         f" +{f}" for f in v.get("flags", []))
 
 
+def variant_tuning(v):
+    """The :class:`GeodesicTuning` of a parsed variant (None fields: the tuning's defaults)."""
+    from canonforms.kernels.geodesic import GeodesicTuning
+
+    flags = v.get("flags", [])
+    return GeodesicTuning(inner=v.get("inner"), delta_edges=v.get("delta_edges"),
+                          check_every=v.get("check_every", 8), fast_math="precise" not in flags,
+                          graph_sweeps="nograph" not in flags)
+
+
 def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
     """Warp GPU: the propagation kernels alone, all n rows sourced in kernel order as the API
     does, result left on the device; one row of numbers per schedule variant."""
-    from canonforms.kernels import geodesic as geo
     from canonforms.kernels.device import warp
-    from canonforms.kernels.geodesic import Propagator
+    from canonforms.kernels.geodesic import GeodesicTuning, Propagator
 
     wp = warp()
-    defaults = (geo.FAST_MATH_ON_CUDA, geo.GRAPH_SWEEPS, geo.LANES_MAX_REGISTERS)
     dname = solver.device.name
     topo = solver.topology
     n = len(V)
@@ -348,13 +303,8 @@ def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
             rec["skipped"] = "time budget"
             rows["variants"].append(rec)
             continue
-        geo.FAST_MATH_ON_CUDA = defaults[0] and "precise" not in v.get("flags", [])
-        geo.GRAPH_SWEEPS = defaults[1] and "nograph" not in v.get("flags", [])
-        regs = [int(f[4:]) for f in v.get("flags", []) if f.startswith("regs")]
-        geo.LANES_MAX_REGISTERS = regs[0] if regs else defaults[2]
         try:
-            pv = Propagator(topo, solver.device, schedule=v["schedule"], inner=v["inner"],
-                            delta_edges=v["delta_edges"], check_every=v["check_every"],
+            pv = Propagator(topo, solver.device, schedule=v["schedule"], tuning=variant_tuning(v),
                             rtol=solver.tol.geodesic_rtol)
             rec["inner"], rec["delta_edges"] = pv.inner, pv.delta_edges
             pv.run(ks[:64])  # compile outside the timed region
@@ -379,8 +329,6 @@ def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
             print(f"    {variant_label(v)}: FAILED {rec['error']}", flush=True)
             rows["variants"].append(rec)
             continue
-        finally:
-            geo.FAST_MATH_ON_CUDA, geo.GRAPH_SWEEPS, geo.LANES_MAX_REGISTERS = defaults
         ev = f", {rec['evals']:.1f} evals/corner" if rec["evals"] is not None else ""
         err = f"{100 * rec['err']:.3f}%" if rec["err"] is not None else "-"
         print(f"    {variant_label(rec)}: {statistics.median(vt) * 1e3:.1f} ms "
@@ -388,7 +336,7 @@ def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
               f"{rec['block_visits']:.1f} visits/block{ev}, err {err}", flush=True)
         rows["variants"].append(rec)
     # small batches (farthest-point sampling runs one row at a time, FastMap a few): which
-    # schedule schedule="auto" should pick below LANES_MIN_ROWS
+    # schedule schedule="auto" should pick below GeodesicTuning.lanes_min_rows
     rows["small"] = []
     for k in SMALL_BATCHES:
         if k > n or (budget is not None and time.perf_counter() > budget):
@@ -396,24 +344,15 @@ def kernel_alone(solver, V, src, ref, repeat, variants=(), budget=None):
         rng = np.random.default_rng(k)
         kk = np.sort(rng.choice(n, k, replace=False))
         for sched in SMALL_SCHEDULES:
-            if sched == "block" and k > BLOCK_MAX_BENCH_ROWS:
-                continue
-            geo.GRAPH_SWEEPS = defaults[1] and not sched.endswith("+nograph")
+            tuning = GeodesicTuning(graph_sweeps=not sched.endswith("+nograph"))
             try:
-                pv = Propagator(topo, solver.device, schedule=sched.split("+")[0], rtol=solver.tol.geodesic_rtol)
+                pv = Propagator(topo, solver.device, schedule=sched.split("+")[0], rtol=solver.tol.geodesic_rtol,
+                                tuning=tuning)
                 pv.run(kk)
                 _, st, _ = timed(lambda: pv.run(kk), repeat, sync=lambda: wp.synchronize_device(dname))
-                rec = {"rows": k, "schedule": sched, "time": st, "sweeps": pv.last_sweeps}
-                if sched == "block":
-                    # the new schedule is checked against sweep's rows of the same sources first
-                    pr = Propagator(topo, solver.device, schedule="sweep", rtol=solver.tol.geodesic_rtol)
-                    rb, rs = pv.run(kk).numpy(), pr.run(kk).numpy()
-                    rec["max_rel_vs_sweep"] = float(np.max(np.abs(rb - rs) / np.maximum(rs, 1e-12)))
-                rows["small"].append(rec)
+                rows["small"].append({"rows": k, "schedule": sched, "time": st, "sweeps": pv.last_sweeps})
             except Exception as exc:
                 rows["small"].append({"rows": k, "schedule": sched, "error": repr(exc)[:300]})
-            finally:
-                geo.GRAPH_SWEEPS = defaults[1]
     print("    small batches (ms): " + ", ".join(
         f"{x['rows']} {x['schedule']} {_ms(x['time'])}" if "time" in x else f"{x['rows']} {x['schedule']} failed"
         for x in rows["small"]), flush=True)
@@ -459,12 +398,9 @@ def run_pp(V, F, kind, src, ref, repeat, all_max, n_sample, seed=1):
 #: batch sizes timed with ``sweep`` and ``lanes`` (random sources) on the GPU
 SMALL_BATCHES = (1, 32, 256, 2048)
 #: schedules timed on them (``+nograph``: sweeps launched one by one, not replayed as a CUDA graph)
-SMALL_SCHEDULES = ("sweep", "lanes", "sweep+nograph", "lanes+nograph", "block")
-#: ``block`` (one thread block a row, one launch) is meant for a handful of rows: it skips the
-#: largest small batch (2,048 rows, where lanes already wins)
-BLOCK_MAX_BENCH_ROWS = 256
-#: GPU kernel variants timed by default: the earlier ``sweep`` schedule (its old default 4/3 and
-#: its best measured 2/2) and the ``lanes`` schedule around its default 2/2
+SMALL_SCHEDULES = ("sweep", "lanes", "sweep+nograph", "lanes+nograph")
+#: GPU kernel variants timed by default: ``sweep`` at its default 2/2 and ``lanes`` around its
+#: default 2/2
 DEFAULT_VARIANTS = ["sweep:2:2", "sweep:2:2+precise+nograph", "lanes:2:2", "lanes:2:2+precise",
                     "lanes:2:2+nograph", "lanes:2:2+precise+nograph", "lanes:1:2", "lanes:4:2", "lanes:2:2:16",
                     "lanes:2:2:4"]
@@ -519,7 +455,7 @@ def summary_tables(results, devices):
             out.append(f"| {lab} | " + " | ".join(cells) + " |")
         if any(r.get("small") for _, _, r in runs):
             out += ["", "Small batches (random sources, kernel alone, ms): schedule='auto' runs `sweep` "
-                    "below LANES_MIN_ROWS rows and `lanes` from there:", "", head, sep]
+                    "below GeodesicTuning.lanes_min_rows rows and `lanes` from there:", "", head, sep]
             for k in SMALL_BATCHES:
                 for sched in SMALL_SCHEDULES:
                     cells = []
@@ -546,31 +482,6 @@ def summary_tables(results, devices):
                 out.append(f"| {k} | " + " | ".join(cells) + " |")
         out.append("")
     return out
-
-
-def versions():
-    from importlib import metadata
-
-    v = {"python": platform.python_version(), "numpy": np.__version__}
-    for dist in ("scipy", "warp-lang", "pyopencl", "potpourri3d", "pygeodesic", "fast-simplification"):
-        try:
-            v[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            v[dist] = None
-    return v
-
-
-def device_name(dev):
-    from canonforms.kernels.device import resolve_device
-
-    d = resolve_device(dev)
-    if d.is_warp:
-        from canonforms.kernels.device import warp
-
-        return f"{d.name}: {warp().get_device(d.name).name}"
-    from canonforms.kernels.device import opencl_context
-
-    return f"{d.name}: {opencl_context(d.index)[2].name.strip()}"
 
 
 def main(argv=None):
@@ -604,7 +515,7 @@ def main(argv=None):
 
     devs = {d: device_name(d) for d in args.device}
     print("devices:", devs)
-    ver = versions()
+    ver = versions("potpourri3d", "pygeodesic", "fast-simplification")
     notes = []
     has_pp = have("potpourri3d")
     if not has_pp:

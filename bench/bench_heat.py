@@ -6,7 +6,7 @@
 
 For each size, on an icosphere (a Fibonacci-lattice sphere where no icosphere
 level is within 30% of the size) and on an evenly meshed bent tube
-(``bench/meshes_geodesic.py``, a uv-grid capsule, not trimesh's sliver
+(``bench/common.py``, a uv-grid capsule, not trimesh's sliver
 capsule):
 
 * time of the whole ``(n, n)`` heat matrix: ``HeatSolver(V, F).all_pairs()``
@@ -30,12 +30,9 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
-import math
 import os
-import platform
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -43,30 +40,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+import common  # noqa: E402
+from common import bent_tube, fibonacci_sphere, icosphere  # noqa: E402
+
 from canonforms.canon.heat import HeatSolver, heat_geodesic_gradient  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- meshes
 
-def fibonacci_sphere(n: int):
-    """Unit sphere: ``n`` Fibonacci-lattice points, triangulated by their convex hull (outward)."""
-    from scipy.spatial import ConvexHull
-
-    i = np.arange(n) + 0.5
-    z = 1 - 2 * i / n
-    r = np.sqrt(1 - z * z)
-    phi = math.pi * (1 + 5 ** 0.5) * i
-    V = np.c_[r * np.cos(phi), r * np.sin(phi), z]
-    F = ConvexHull(V).simplices.astype(np.int64)
-    N = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    flip = np.einsum("ij,ij->i", N, V[F].mean(axis=1)) < 0
-    F[flip] = F[flip][:, [0, 2, 1]]
-    return V, F
-
-
 def sphere(n: int):
-    from meshes_geodesic import icosphere
-
     levels = {10 * 4 ** s + 2: s for s in range(8)}
     best = min(levels, key=lambda m: abs(m - n))
     if abs(best - n) <= 0.3 * n:
@@ -77,8 +59,6 @@ def sphere(n: int):
 
 
 def tube(n: int):
-    from meshes_geodesic import bent_tube
-
     V, F = bent_tube(n)
     return f"bent tube {len(V)}", V, F
 
@@ -100,13 +80,9 @@ def pp3d_all_pairs(V, F):
 
 
 def timed(fn, repeat):
-    times, out = [], None
-    for _ in range(repeat):
-        out = None  # free the previous (n, n) matrix before the next run
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return out, times
+    """(last result, wall times) of ``repeat`` runs (:func:`common.timed`)."""
+    t = common.timed(fn, repeat)
+    return t.out, t.times
 
 
 def mean_rel(D, R):
@@ -197,28 +173,11 @@ def bench_mesh(name, V, F, args, have_peer, have_exact):
 # ----------------------------------------------------------------------------- report
 
 def versions():
-    out = {"python": platform.python_version(), "numpy": np.__version__}
-    import scipy
-
-    out["scipy"] = scipy.__version__
-    for mod in ("potpourri3d", "pygeodesic"):
-        try:
-            from importlib.metadata import version
-
-            out[mod] = version(mod)
-        except Exception:  # not installed: recorded as absent
-            out[mod] = None
-    return out
+    return common.versions("potpourri3d", "pygeodesic")
 
 
 def cpu_name():
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+    return common.cpu_model()
 
 
 def markdown(report):

@@ -39,7 +39,6 @@ import itertools
 import json
 import os
 import platform
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -47,7 +46,10 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent.parent))  # not needed when canonforms is installed
+sys.path.insert(0, str(HERE))
+
+import common  # noqa: E402
+from common import bumpy_torus  # noqa: E402
 
 from canonforms.kernels import raster as _raster  # noqa: E402
 from canonforms.kernels.clockmatch import clock_match, clock_match_reference  # noqa: E402
@@ -60,25 +62,6 @@ wp.set_module_options({"enable_backward": False})
 
 
 # ----------------------------------------------------------------------------- inputs
-
-def bumpy_torus(n_faces: int):
-    """Closed torus with a bumpy tube, about ``n_faces`` triangles, in the unit ball."""
-    nv = max(3, int(round((n_faces / 3.0) ** 0.5)))
-    nu = max(3, int(round(n_faces / (2 * nv))))
-    a = np.linspace(0, 2 * np.pi, nu, endpoint=False)
-    b = np.linspace(0, 2 * np.pi, nv, endpoint=False)
-    A, Bb = np.meshgrid(a, b, indexing="ij")
-    rr = 0.3 * (1 + 0.15 * np.sin(5 * A) * np.cos(3 * Bb))
-    V = np.stack([(0.65 + rr * np.cos(Bb)) * np.cos(A), (0.65 + rr * np.cos(Bb)) * np.sin(A),
-                  rr * np.sin(Bb) + 0.1 * np.cos(2 * A)], -1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    p, q = i * nv + j, ((i + 1) % nu) * nv + j
-    s, t = i * nv + (j + 1) % nv, ((i + 1) % nu) * nv + (j + 1) % nv
-    F = np.concatenate([np.stack([p, q, t], -1).reshape(-1, 3), np.stack([p, t, s], -1).reshape(-1, 3)])
-    V -= V.mean(0)
-    V /= np.linalg.norm(V, axis=1).max()
-    return V, F
-
 
 def cmbof_directions():
     """66 unit directions: octahedron subdivided twice (geodesic midpoints)."""
@@ -216,21 +199,9 @@ def ours_kernels_only(V, F, B, res, device):
 # ----------------------------------------------------------------------------- timing
 
 def timed(fn, repeat):
-    """Median wall time with spread, and the median CPU time this process spent.
-
-    The CPU time is the load-robust number on a shared host: for a one-thread
-    run (Warp CPU, numpy) it is what the wall time would be on an idle machine.
-    """
-    fn()  # warm-up: compile, allocate
-    ts, cs = [], []
-    for _ in range(repeat):
-        c = time.process_time()
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-        cs.append(time.process_time() - c)
-    return {"median_s": statistics.median(ts), "min_s": min(ts), "max_s": max(ts), "repeat": repeat,
-            "cpu_median_s": statistics.median(cs)}
+    """Median wall time with spread, and the median CPU time this process spent, after one
+    warm-up run (compile, allocate): :meth:`common.Timing.stats`."""
+    return common.timed(fn, repeat, warmup=True).stats()
 
 
 def agreement(a, b):
@@ -243,22 +214,7 @@ def agreement(a, b):
 
 
 def device_label(name):
-    dev = resolve_device(name)
-    if dev.is_opencl:
-        from canonforms.kernels.device import opencl_context
-
-        return f"{name} ({opencl_context(dev.index)[2].name.strip()}, OpenCL)"
-    if dev.name == "cpu":
-        model = platform.processor()
-        try:
-            for line in open("/proc/cpuinfo"):
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                    break
-        except OSError:
-            pass
-        return f"cpu ({model}, Warp CPU, one thread)"
-    return f"{dev.name} ({wp.get_device(dev.name).name}, Warp CUDA)"
+    return common.device_name(name)
 
 
 def fmt(t):
@@ -363,7 +319,7 @@ def main(argv=None):
     labels = [device_label(d) for d in devices]
     for lab in labels:
         print("device:", lab, flush=True)
-    versions = {"python": platform.python_version(), "numpy": np.__version__, "warp": wp.__version__}
+    versions = common.versions()
     try:
         import pyopencl
 

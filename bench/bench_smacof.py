@@ -17,9 +17,10 @@ update includes one isotonic regression.  On a GPU every non-metric variant
 ``--nm-iters`` updates (each variant must reach the default's Stress-1).
 Correctness is checked first: our Stress-1 after the same number of updates
 must match the peer's (scikit-learn if importable, else the numpy loop).
-``--large`` adds LS-MDS 100 iterations at n = 15,000 (D stored as float32 and
-as float16), accelerated MDS on a 10k-vertex mesh and classic MDS end to end
-on a 15k-vertex mesh.
+``--large`` adds LS-MDS 100 iterations at n = 15,000 (the default pass, the
+precise one and the ``--pass-variants`` CUDA forms, each a :class:`SmacofTuning`),
+accelerated MDS on a 10k-vertex mesh (the ``--fps-variants``, each a
+:class:`GeodesicTuning`) and classic MDS end to end on a 15k-vertex mesh.
 Peers that are not installed (scikit-learn on the GPU machine) are skipped
 with a note.  Results: JSON + Markdown under ``--out``.
 """
@@ -30,13 +31,17 @@ import argparse
 import datetime
 import json
 import os
-import platform
 import re
-import statistics
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import common  # noqa: E402
+from common import smacof_tube as tube_mesh  # noqa: E402
 
 
 def _problem(n, seed=0):
@@ -57,35 +62,6 @@ def _blocked_dist(P, b=1024):
     return D
 
 
-def tube_mesh(rings, seg, length=20.0, radius=1.0, bend_deg=90.0):
-    """Closed bent tube (numpy only, so it runs on the GPU machine)."""
-    from canonforms.canon import Mesh
-
-    t = np.linspace(0.0, length, rings)
-    z = t - length / 2
-    ang = np.deg2rad(bend_deg) * np.clip(z / (length / 4), 0.0, 1.0)
-    phi = 2 * np.pi * np.arange(seg) / seg
-    cx, cy = radius * np.cos(phi), radius * np.sin(phi)
-    V = np.zeros((rings, seg, 3))
-    for k in range(rings):
-        p = np.stack([cx, cy, np.full(seg, z[k])], axis=1)
-        if z[k] > 0:
-            c, s = np.cos(ang[k]), np.sin(ang[k])
-            p = p @ np.array([[c, 0, -s], [0, 1, 0], [s, 0, c]])
-        V[k] = p
-    V = V.reshape(-1, 3)
-    a = (np.arange(rings - 1)[:, None] * seg + np.arange(seg)[None, :]).ravel()
-    b = (np.arange(rings - 1)[:, None] * seg + (np.arange(seg)[None, :] + 1) % seg).ravel()
-    F = np.concatenate([np.stack([a, b, b + seg], 1), np.stack([a, b + seg, a + seg], 1)])
-    nb, nt = len(V), len(V) + 1
-    V = np.vstack([V, V[:seg].mean(0) - [0, 0, radius], V[-seg:].mean(0)])
-    s = np.arange(seg)
-    o = (rings - 1) * seg
-    caps = np.concatenate([np.stack([np.full(seg, nb), (s + 1) % seg, s], 1),
-                           np.stack([np.full(seg, nt), o + s, o + (s + 1) % seg], 1)])
-    return Mesh(V, np.concatenate([F, caps]))
-
-
 def numpy_smacof(D, X, iters, metric=True):
     """The plain float64 numpy loop (dense B), metric only."""
     n = len(D)
@@ -98,26 +74,50 @@ def numpy_smacof(D, X, iters, metric=True):
 
 
 def parse_pass_variant(text):
-    """``rR[uU][tT][mM]`` (e.g. ``r4u2t256m128``) -> the kernels.smacof flags of that CUDA pass."""
-    m = re.fullmatch(r"r(\d+)(?:u(\d+))?(?:t(\d+))?(?:m(\d+))?", text)
+    """``rR[uU][tT]`` (e.g. ``r4u2t256``) -> the :class:`SmacofTuning` of that CUDA pass."""
+    from canonforms.kernels.smacof import SmacofTuning
+
+    m = re.fullmatch(r"r(\d+)(?:u(\d+))?(?:t(\d+))?", text)
     if not m:
-        raise ValueError(f"pass variant {text!r} is not rR[uU][tT][mM]")
-    r, u, t, mr = m.groups()
-    v = {"GUTTMAN_CUDA_ROWS": int(r), "GUTTMAN_CUDA_UNROLL": int(u or 1)}
-    if t:
-        v["GUTTMAN_CUDA_BLOCK"] = int(t)
-    if mr:
-        v["GUTTMAN_MAX_REGISTERS"] = int(mr)
-    return v
+        raise ValueError(f"pass variant {text!r} is not rR[uU][tT]")
+    r, u, t = m.groups()
+    return SmacofTuning(cuda_rows=int(r), cuda_unroll=int(u or 1),
+                        **({"cuda_threads": int(t)} if t else {}))
+
+
+def parse_fps_variant(text):
+    """``auto`` / ``hostloop`` / ``nograph`` / ``sweep:INNER:DELTA`` -> :class:`GeodesicTuning`."""
+    from canonforms.kernels.geodesic import GeodesicTuning
+
+    sched, *rest = text.split(":")
+    if sched == "auto":
+        return GeodesicTuning()
+    if sched == "hostloop":  # one host round trip a row
+        return GeodesicTuning(device_fps=False)
+    if sched == "nograph":  # device sampling, uncaptured (the loop condition read on the host)
+        return GeodesicTuning(device_fps_graph=False)
+    if sched == "sweep" and len(rest) == 2:  # the few-rows sweep settings
+        return GeodesicTuning(few_rows_inner=int(rest[0]), few_rows_delta_edges=float(rest[1]))
+    raise ValueError(f"fps variant {text!r}: auto, hostloop, nograph or sweep:INNER:DELTA")
+
+
+def accelerated(mesh, n_landmarks, device, tuning):
+    """Accelerated MDS as the ``accelerated_mds_*`` rows compute it, its geodesic solver built
+    with ``tuning``."""
+    from canonforms.canon import GeodesicSolver
+    from canonforms.canon.mds import nystrom_mds
+    from canonforms.canon.sampling import farthest_point_sampling
+
+    solver = GeodesicSolver(mesh.vertices, mesh.faces, device=device, tuning=tuning)
+    idx, DL = farthest_point_sampling(mesh.vertices, mesh.faces, n_landmarks, seed=0, solver=solver)
+    np.square(DL, out=DL)
+    return nystrom_mds(DL.T, np.asarray(idx, dtype=np.int64), 3)
 
 
 def timeit(fn, repeat):
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts), min(ts), max(ts), out
+    """(median, min, max, last result) of ``repeat`` wall times (:func:`common.timed`)."""
+    t = common.timed(fn, repeat)
+    return t.median, t.min, t.max, t.out
 
 
 def main():
@@ -134,9 +134,9 @@ def main():
     ap.add_argument("--tag", default="", help="suffix for the result files (several runs on one device)")
     ap.add_argument("--large", action="store_true")
     ap.add_argument("--pass-variants", nargs="*", default=["r4u1", "r2u1", "r2u2", "r4u2", "r2u4", "r4u4",
-                                                              "r8u1", "r8u2", "r4u1t128", "r4u2t512", "r4u1m128"],
-                    help="CUDA Guttman pass forms timed with --large: rR[uU][tT][mM] = R rows a block, "
-                         "U columns a trip, T threads a block, register cap M")
+                                                              "r8u1", "r8u2", "r4u1t128", "r4u2t512"],
+                    help="CUDA Guttman pass forms timed with --large: rR[uU][tT] = R rows a block, "
+                         "U columns a trip, T threads a block")
     ap.add_argument("--accelerated", action="store_true",
                     help="time accelerated MDS (10 and 20 landmarks) on a 10k-vertex mesh (also part of --large)")
     ap.add_argument("--large-parts", default="ls,classical,accelerated,classic",
@@ -145,7 +145,7 @@ def main():
     ap.add_argument("--fps-variants", nargs="*", default=["auto"],
                     help="CUDA, with --accelerated/--large: farthest-point sampling settings timed end to end: "
                          "auto, hostloop (one host round trip a row), nograph (device sampling uncaptured), "
-                         "sweep:INNER:DELTA, block:INNER:DELTA[:THREADS]")
+                         "sweep:INNER:DELTA (the few-rows sweep settings)")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     args = ap.parse_args()
 
@@ -163,7 +163,8 @@ def main():
     except ImportError:
         sk_smacof, sk_version = None, None
         print("note: scikit-learn not installed: its columns are skipped")
-    print(f"device {dev.name}; warp {warp.__version__}; numpy {np.__version__}; sklearn {sk_version}")
+    print(f"device {common.device_name(dev)}; warp {warp.__version__}; numpy {np.__version__}; "
+          f"sklearn {sk_version}; canonforms {common.code_version()}")
     rows, notes = [], []
     it = args.iters
 
@@ -273,26 +274,20 @@ def main():
     parts = set(args.large_parts.split(","))
     if args.large and parts & {"ls", "classical"}:
         D, X0 = _problem(15000)
-        import canonforms.kernels.smacof as smacof_kernels
+        from canonforms.kernels.smacof import SmacofTuning
 
-        flags = ("FAST_MATH_ON_CUDA", "GUTTMAN_MAX_REGISTERS", "GUTTMAN_CUDA_ROWS", "GUTTMAN_CUDA_UNROLL",
-                 "GUTTMAN_CUDA_BLOCK")
-        defaults = {f: getattr(smacof_kernels, f) for f in flags}
         cases = []
         if "ls" in parts:
-            cases = [("float32", {}), ("float16", {}), ("float32_precise", {"FAST_MATH_ON_CUDA": False})]
-            if dev.name.startswith("cuda"):
+            cases = [("float32", SmacofTuning()), ("float32_precise", SmacofTuning(fast_math=False))]
+            if dev.is_cuda:
                 cases += [(f"float32_{v}", parse_pass_variant(v)) for v in args.pass_variants]
-        for label, setting in cases:
-            # float32_precise: the pass without fast math (what ran on CUDA before session 3);
-            # float32_rRuUtTmM: the CUDA pass with R rows a block, U columns a trip, T threads a
-            # block and a register cap of M (kernels.smacof.guttman_pass_kernel)
-            if label not in ("float32", "float16") and not dev.name.startswith("cuda"):
+        for label, tuning in cases:
+            # float32_precise: the pass without fast math; float32_rRuUtT: the CUDA pass with R rows a
+            # block, U columns a trip and T threads a block (kernels.smacof.guttman_pass_kernel)
+            if label != "float32" and not dev.is_cuda:
                 continue
-            for f in flags:
-                setattr(smacof_kernels, f, setting.get(f, defaults[f]))
             try:
-                op = GuttmanOperator(D, device=dev, max_iter=100, storage=label.split("_")[0])
+                op = GuttmanOperator(D, device=dev, max_iter=100, tuning=tuning)
                 op.run(X0, max_iter=1, rtol=0.0)
                 # check_every = 101: the 101 passes are queued without a host synchronisation in between
                 med, lo, hi, (X, hist, k) = timeit(
@@ -301,9 +296,6 @@ def main():
                 notes.append(f"{label}: FAILED {exc!r}"[:300])
                 print(notes[-1], flush=True)
                 continue
-            finally:
-                for f in flags:
-                    setattr(smacof_kernels, f, defaults[f])
             tag16 = "" if label == "float32" else "_" + label
             large[f"ls_mds_100_iter_n15000{tag16}_s"] = [med, lo, hi]
             large[f"ls_mds_100_iter_n15000{tag16}_stress1"] = [float(np.sqrt(hist[-1, 0] / hist[-1, 1]))] * 3
@@ -332,45 +324,25 @@ def main():
     if (args.large and "accelerated" in parts) or args.accelerated:
         from canonforms.canon import canonical_form
 
-        from canonforms.kernels import geodesic as geo
-
         m10 = tube_mesh(250, 40)  # 10,002 vertices
-        saved = (geo.BLOCK_SCHEDULE_MAX_ROWS, dict(geo._SCHEDULE_DEFAULTS), geo.BLOCK_THREADS, geo._FEW_ROWS_SWEEP,
-                 geo.DEVICE_FPS, geo.DEVICE_FPS_GRAPH)
-        fps_variants = args.fps_variants if dev.name.startswith("cuda") else ["auto"]
+        fps_variants = args.fps_variants if dev.is_cuda else ["auto"]
         for fv in fps_variants:
-            # the farthest-point sampling rows: "auto" (the module defaults), "sweep:I:D" (the few-rows
-            # sweep settings) or "block:I:D[:T]" (the block schedule for batches of <= 32 rows)
-            sched, *rest = fv.split(":")
-            if sched == "block":
-                geo.BLOCK_SCHEDULE_MAX_ROWS = 32
-                geo._SCHEDULE_DEFAULTS["block"] = (int(rest[0]), float(rest[1]))
-                if len(rest) > 2:
-                    geo.BLOCK_THREADS = int(rest[2])
-            elif sched == "sweep":
-                geo._FEW_ROWS_SWEEP = (int(rest[0]), float(rest[1]))
-            elif sched == "hostloop":  # one host round trip a row (the path before the device FPS)
-                geo.DEVICE_FPS = False
-            elif sched == "nograph":  # device FPS, uncaptured (the loop condition read on the host)
-                geo.DEVICE_FPS_GRAPH = False
-            elif sched != "auto":
-                raise ValueError(f"fps variant {fv!r}: auto, hostloop, nograph, sweep:I:D or block:I:D[:T]")
             suffix = "" if fv == "auto" else "_" + fv.replace(":", "_").replace(".", "p")
             try:
-                for meth in ("accelerated_mds_10", "accelerated_mds_20"):
-                    canonical_form(tube_mesh(30, 10), meth, device=args.device)  # compile outside the timing
-                    med, lo, hi, _ = timeit(lambda: canonical_form(m10, meth, device=args.device),
-                                            max(args.repeat, 3))
+                tuning = parse_fps_variant(fv)
+                for meth, q in (("accelerated_mds_10", 10), ("accelerated_mds_20", 20)):
+                    if fv == "auto":  # the registered row itself
+                        run = lambda: canonical_form(m10, meth, device=args.device)  # noqa: E731
+                        canonical_form(tube_mesh(30, 10), meth, device=args.device)  # compile outside the timing
+                    else:
+                        run = lambda: accelerated(m10, q, args.device, tuning)  # noqa: E731
+                        accelerated(tube_mesh(30, 10), q, args.device, tuning)
+                    med, lo, hi, _ = timeit(run, max(args.repeat, 3))
                     large[f"{meth}_n{m10.n_vertices}{suffix}_s"] = [med, lo, hi]
                     print(f"  {meth} n={m10.n_vertices} fps {fv}: {med * 1e3:.1f} ms", flush=True)
             except Exception as exc:  # one failing variant must not cost the rest of the run
                 notes.append(f"accelerated fps {fv}: FAILED {exc!r}"[:300])
                 print(notes[-1], flush=True)
-            finally:
-                geo.BLOCK_SCHEDULE_MAX_ROWS, geo.BLOCK_THREADS, geo._FEW_ROWS_SWEEP = saved[0], saved[2], saved[3]
-                geo.DEVICE_FPS, geo.DEVICE_FPS_GRAPH = saved[4], saved[5]
-                geo._SCHEDULE_DEFAULTS.clear()
-                geo._SCHEDULE_DEFAULTS.update(saved[1])
     if args.large and "classic" in parts:
         from canonforms.canon import canonical_form
 
@@ -384,9 +356,9 @@ def main():
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
-    meta = {"date": stamp, "device": dev.name, "host": platform.processor() or platform.machine(),
-            # the card by name: H100 and H200 runs must not be compared as one
-            "card": warp.get_device(dev.name).name if dev.is_warp else dev.name,
+    meta = {"date": stamp, "device": dev.name, "host": common.cpu_model(),
+            # the card by name: runs on two kinds of card must not be compared as one
+            "card": common.device_name(dev), "canonforms": common.code_version(),
             "warp": warp.__version__, "numpy": np.__version__, "sklearn": sk_version,
             "iters": it, "repeat": args.repeat, "notes": notes,
             # this project's CPU box is shared: the load says how far absolute times are inflated

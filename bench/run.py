@@ -450,11 +450,14 @@ def main(argv=None) -> int:
 
     import warp
 
+    import canonforms
+
     meta = {
         "date": _dt.datetime.now().isoformat(timespec="seconds"),
         "dataset": ds.name, "models": len(ds), "device": args.device,
         "host": f"{platform.node()} ({os.cpu_count()} cores)", "python": sys.version.split()[0],
-        "numpy": np.__version__, "warp": warp.__version__, "code_version": version,
+        "numpy": np.__version__, "warp": warp.__version__,
+        "canonforms": canonforms.__version__, "code_version": version,
         "jobs": args.jobs, "reuse_geodesics": args.reuse_geodesics, "wall_seconds": round(time.perf_counter() - t_start, 1),
     }
     report = write_reports(out, ds, methods, seconds, records, results, frameworks, meta)
