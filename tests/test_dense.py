@@ -13,7 +13,8 @@ from canonforms.kernels.dense import MAX_COLUMNS, DeviceMatrix, block_matvec, sq
 from canonforms.kernels.device import warp
 
 from conftest import BACKENDS
-from test_mds import _procrustes_residual, _tube
+from meshes import bent_tube
+from test_mds import _procrustes_residual
 
 wp = warp()
 
@@ -136,7 +137,7 @@ def test_subspace_classical_scaling_euclidean(device, rng):
 
 @pytest.fixture(scope="module")
 def tube_D():
-    m = _tube(60.0)
+    m = bent_tube(60.0)
     return m, geodesic_distances(m.V, m.F, device=BACKENDS[0])  # the GPU box has no Warp CPU compiler
 
 

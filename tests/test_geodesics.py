@@ -11,11 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse.csgraph as csgraph
-from scipy.spatial import Delaunay
 
 from canonforms.canon import GeodesicSolver, Mesh, TOL, finite_distances, geodesic_distances
 from canonforms.canon.operators import edge_adjacency
 from conftest import BACKENDS  # the run's backends (CANONFORMS_TEST_BACKENDS)
+from meshes import flat_mesh, grid, icosphere, jittered_grid, obtuse_strip_mesh
 
 
 
@@ -27,49 +27,6 @@ def assert_same(a, b, deterministic, msg=""):
         np.testing.assert_array_equal(a, b, err_msg=msg)
     else:
         np.testing.assert_allclose(a, b, rtol=TOL.float32_rel, atol=TOL.float32_rel, err_msg=msg)
-
-
-# ----------------------------------------------------------------------------- meshes
-
-from canonforms.canon.meshops import icosphere  # noqa: E402
-
-
-def flat_mesh(points2d):
-    """Delaunay triangulation of planar points, embedded in z = 0 (a convex domain)."""
-    tri = Delaunay(points2d)
-    V = np.column_stack([points2d, np.zeros(len(points2d))])
-    return V, tri.simplices.astype(np.int64)
-
-
-def jittered_grid(nx, ny, rng, jitter=0.3):
-    x, y = np.meshgrid(np.arange(nx, dtype=float), np.arange(ny, dtype=float))
-    P = np.column_stack([x.ravel(), y.ravel()])
-    P += rng.uniform(-jitter, jitter, P.shape)
-    return P
-
-
-def obtuse_strip_mesh(nx, ny, dy=0.2):
-    """Rows 0.2 apart, odd rows shifted by half a cell (plus end points so the domain is a
-    rectangle), each strip triangulated by merging the two rows: apex angles of about 136 degrees."""
-    rows, P = [], []
-    for j in range(ny):
-        xs = np.arange(nx, dtype=float) if j % 2 == 0 else \
-            np.concatenate([[0.0], np.arange(nx - 1) + 0.5, [nx - 1.0]])
-        rows.append(np.arange(len(P), len(P) + len(xs)))
-        P.extend([(x, dy * j, 0.0) for x in xs])
-    P = np.array(P)
-    F = []
-    for j in range(ny - 1):
-        b, t = rows[j], rows[j + 1]
-        i = k = 0
-        while i < len(b) - 1 or k < len(t) - 1:
-            if k == len(t) - 1 or (i < len(b) - 1 and P[b[i + 1], 0] <= P[t[k + 1], 0]):
-                F.append([b[i], b[i + 1], t[k]])
-                i += 1
-            else:
-                F.append([b[i], t[k + 1], t[k]])
-                k += 1
-    return P, np.array(F, dtype=np.int64)
 
 
 def max_angles(V, F):
@@ -467,7 +424,7 @@ def test_prefault_touches_every_page():
 def test_reuse_all_pairs_computes_once_and_returns_private_copies(monkeypatch):
     from canonforms.canon import geodesics as G
 
-    V, F = _small_grid()
+    V, F = grid(6, 5)
     calls = []
     real = G.GeodesicSolver.all_pairs
 
@@ -486,14 +443,6 @@ def test_reuse_all_pairs_computes_once_and_returns_private_copies(monkeypatch):
     assert not np.array_equal(B, C)
     G.geodesic_distances(V, F, device=BACKENDS[0])  # outside the block: computed again
     assert len(calls) == 3
-
-
-def _small_grid(nx=6, ny=5):
-    x, y = np.meshgrid(np.linspace(0, 1, nx), np.linspace(0, 1, ny))
-    V = np.c_[x.ravel(), y.ravel(), np.zeros(nx * ny)]
-    idx = np.arange(nx * ny).reshape(ny, nx)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    return V, np.r_[np.c_[a, b, d], np.c_[a, d, c]]
 
 
 def test_fast_math_and_graph_replay_match_march(device, rng):
@@ -543,7 +492,7 @@ def _topology_meshes(rng):
     Vd = np.vstack([V, V[:3], (V[0] + V[1]) / 2])
     Fd = np.vstack([F, [[0, 0, 1], [2, 3, 3], [0, 1, n + 3], [n, n + 1, n + 2], [5, 5, 5]]])
     out["degenerate"] = (Vd, Fd)
-    Vg, Fg = _small_grid(7, 5)
+    Vg, Fg = grid(7, 5)
     out["boundary"] = (np.vstack([Vg, [[3.0, 3.0, 3.0]]]), Fg)
     Vn = rng.normal(size=(30, 3))
     Fn = [[0, 1, 2], [0, 1, 3], [0, 1, 4], [1, 0, 5]] + [list(rng.choice(30, 3, replace=False))
@@ -640,3 +589,26 @@ def test_kept_workspace_is_safe_across_threads(device):
     with ThreadPoolExecutor(4) as ex:
         rows = list(ex.map(lambda s: geo.propagate(p, np.array([s]))[0], range(12)))
     np.testing.assert_allclose(np.stack(rows), ref, rtol=1e-4, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- exact references
+
+_DATA = __import__("pathlib").Path(__file__).resolve().parent / "data"
+
+
+@pytest.mark.parametrize("name", ["sphere_2562", "tube_dec_2000"])
+def test_error_against_exact_geodesics(device, name):
+    # exact (MMP, pygeodesic) distances from 20 sources, stored with the benchmark: the regular
+    # icosphere and the decimated, irregular tube (its mesh is stored too).  The point-source
+    # update stays within 0.3% mean relative error there (first-order fast marching: 1.3% / 3.3%)
+    z = np.load(_DATA / f"ref_geodesic_{name}.npz")
+    if "V" in z:
+        V, F = z["V"].astype(np.float64), z["F"].astype(np.int64)
+    else:
+        V, F = icosphere(4)
+    src, R = z["sources"], z["D"].astype(np.float64)
+    D = GeodesicSolver(V, F, device=device).distances(src)
+    far = R > 0
+    rel = np.abs(D - R)[far] / R[far]
+    assert rel.mean() < 3e-3, rel.mean()
+    assert np.abs(D - R).max() < 0.02 * R.max()

@@ -15,33 +15,11 @@ from canonforms.canon.heat import (
     mesh_components,
 )
 from canonforms.canon.operators import edge_adjacency
-
-
-# ----------------------------------------------------------------------------- meshes
-
-def grid(nx, ny, size=1.0):
-    """Flat ``nx x ny`` grid on ``[0, size]^2``, two triangles a cell (has a boundary)."""
-    x, y = np.meshgrid(np.linspace(0, size, nx), np.linspace(0, size, ny), indexing="ij")
-    V = np.c_[x.ravel(), y.ravel(), np.zeros(nx * ny)]
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-    F = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
-    return V, F
-
-
-from canonforms.canon.meshops import icosphere  # noqa: E402
+from meshes import grid, icosphere, two_spheres
 
 
 def great_circle(V, S):
     return np.arccos(np.clip(V[S] @ V.T, -1.0, 1.0))
-
-
-def two_spheres():
-    V, F = icosphere(1)
-    V2 = np.r_[V, V + [5.0, 0.0, 0.0]]
-    F2 = np.r_[F, F + len(V)]
-    return V, F, V2, F2
 
 
 # ----------------------------------------------------------------------------- analytic cases

@@ -9,11 +9,7 @@ import pytest
 
 from canonforms.canon import Mesh, MeshReport, load_mesh, save_mesh
 from canonforms.canon.io import MeshFileError
-
-OCTA_V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
-OCTA_F = np.array(
-    [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]]
-)
+from meshes import OCTA_F, OCTA_V
 
 
 @pytest.fixture

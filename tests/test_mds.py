@@ -8,6 +8,7 @@ import pytest
 from canonforms.canon import Mesh, canonical_form
 from canonforms.canon.mds import classical_scaling, fastmap, landmark_mds, nystrom_mds, smacof
 from conftest import BACKENDS  # the run's backends (CANONFORMS_TEST_BACKENDS)
+from meshes import bent_tube
 
 # the first backend of the run ("cpu" here; "cuda:0" on the GPU box, whose Warp has no CPU compiler)
 HOST = BACKENDS[0]
@@ -32,40 +33,6 @@ def _procrustes_residual(A, B, *, scale=False):
     R = U @ Vt
     s = S.sum() / (B0 ** 2).sum() if scale else 1.0
     return float(np.sqrt(((A0 - s * B0 @ R) ** 2).sum(axis=1).mean()))
-
-
-def _tube(bend_deg, rings=24, seg=10, length=6.0, radius=0.5):
-    """A closed tube along z, bent by bend_deg at its middle (one joint, smooth over two rings)."""
-    t = np.linspace(0.0, length, rings)
-    ang = np.deg2rad(bend_deg)
-    # the second half turns about the y axis through the joint at length / 2
-    w = np.clip((t - length / 2) / (length / rings * 2) + 0.5, 0.0, 1.0)
-    V = []
-    for k, tk in enumerate(t):
-        a = ang * w[k]
-        for s in range(seg):
-            phi = 2 * np.pi * s / seg
-            p = np.array([radius * np.cos(phi), radius * np.sin(phi), tk - length / 2])
-            if tk > length / 2 or a > 0:
-                c, si = np.cos(a), np.sin(a)
-                p = np.array([c * p[0] + si * p[2], p[1], -si * p[0] + c * p[2]]) if tk >= length / 2 else p
-            V.append(p)
-    V = np.array(V)
-    F = []
-    for k in range(rings - 1):
-        for s in range(seg):
-            a, b = k * seg + s, k * seg + (s + 1) % seg
-            c, d = a + seg, b + seg
-            F += [[a, b, d], [a, d, c]]
-    bottom, top = len(V), len(V) + 1
-    Vb = V[:seg].mean(0) - np.array([0, 0, 0.3])
-    Vt_ = V[-seg:].mean(0) + (V[-seg:].mean(0) - V[-2 * seg:-seg].mean(0))
-    V = np.vstack([V, Vb, Vt_])
-    for s in range(seg):
-        F.append([bottom, (s + 1) % seg, s])
-        o = (rings - 1) * seg
-        F.append([top, o + s, o + (s + 1) % seg])
-    return Mesh(V, np.array(F))
 
 
 # ----------------------------------------------------------------------------- SMACOF
@@ -229,7 +196,7 @@ def test_nystrom_close_to_classical_on_mesh():
     from canonforms.canon.geodesics import geodesic_distances
     from canonforms.canon.sampling import farthest_point_sampling
 
-    mesh = _tube(60.0)
+    mesh = bent_tube(60.0)
     D = geodesic_distances(mesh.vertices, mesh.faces, method="fmm", device=HOST)
     X_full = classical_scaling(D, 3)
     scale = np.sqrt((X_full**2).sum(1).mean())
@@ -265,7 +232,7 @@ MDS_METHODS = ["classic_mds", "fast_mds", "ls_mds", "nonmetric_mds", "accelerate
 
 @pytest.fixture(scope="module")
 def poses():
-    return _tube(10.0, radius=0.8), _tube(100.0, radius=0.8)
+    return bent_tube(10.0, radius=0.8), bent_tube(100.0, radius=0.8)
 
 
 @pytest.mark.parametrize("method", MDS_METHODS)
@@ -297,7 +264,7 @@ def test_method_on_opencl_and_simplified(poses):
 
 
 def test_disconnected_mesh_is_finite():
-    a = _tube(0.0)
+    a = bent_tube(0.0)
     V = np.vstack([a.vertices, a.vertices + np.array([5.0, 0, 0])])
     F = np.vstack([a.faces, a.faces + len(a.vertices)])
     two = Mesh(V, F)

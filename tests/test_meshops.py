@@ -7,18 +7,11 @@ import pytest
 
 from canonforms.canon import Mesh, connected_components, largest_component, normalize, simplify, validate_mesh
 from canonforms.canon.meshops import compose_vertex_maps, merge_duplicate_vertices, remove_unreferenced
-
-OCTA_V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
-OCTA_F = np.array(
-    [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]]
-)
+from meshes import OCTA_F, OCTA_V, icosphere
 
 
-def icosphere(sub=3):
-    import trimesh
-
-    tm = trimesh.creation.icosphere(subdivisions=sub)
-    return Mesh(tm.vertices, tm.faces, "sphere")
+def sphere_mesh(sub=3):
+    return Mesh(*icosphere(sub), "sphere")
 
 
 # -- normalize --------------------------------------------------------------------
@@ -52,7 +45,7 @@ def test_normalize_uses_area_not_vertex_mean():
 
 
 def test_normalize_max_radius_one(rng):
-    m = icosphere(2)
+    m = sphere_mesh(2)
     X = m.V * [2.0, 1.0, 0.5] + rng.normal(size=3)
     n, c, s = normalize(m.with_vertices(X))
     r = np.linalg.norm(n.V, axis=1)
@@ -72,7 +65,7 @@ def test_normalize_degenerate_raises():
 
 @pytest.mark.parametrize("target", [200, 500])
 def test_simplify_hits_target_and_keeps_map(target):
-    m = icosphere(3)  # 642 vertices
+    m = sphere_mesh(3)  # 642 vertices
     s = simplify(m, target)
     assert abs(s.n_vertices - target) <= 0.05 * target, s.n_vertices
     r = validate_mesh(s)
@@ -90,7 +83,7 @@ def test_simplify_hits_target_and_keeps_map(target):
 
 
 def test_simplify_noop_and_bad_target():
-    m = icosphere(1)
+    m = sphere_mesh(1)
     s = simplify(m, 10_000)
     assert np.array_equal(s.V, m.V) and s.metadata["vertex_map"].tolist() == list(range(m.n_vertices))
     with pytest.raises(ValueError, match="at least 4"):
@@ -100,7 +93,7 @@ def test_simplify_noop_and_bad_target():
 def test_simplify_drops_stale_report(tmp_path):
     from canonforms.canon import load_mesh, save_mesh
 
-    p = save_mesh(icosphere(2), tmp_path / "s.off")
+    p = save_mesh(sphere_mesh(2), tmp_path / "s.off")
     m = load_mesh(p)
     assert "report" in m.metadata
     s = simplify(m, 60)
@@ -111,7 +104,7 @@ def test_simplify_drops_stale_report(tmp_path):
 
 
 def two_pieces():
-    big = icosphere(1)  # 42 vertices
+    big = sphere_mesh(1)  # 42 vertices
     V = np.vstack([OCTA_V + 5.0, big.V, [[9.0, 9.0, 9.0]]])
     F = np.vstack([OCTA_F, big.F + 6])
     return Mesh(V, F, "pair"), big
@@ -172,7 +165,7 @@ def test_merge_signed_zero():
 
 
 def test_merge_with_tolerance(rng):
-    m = icosphere(2)
+    m = sphere_mesh(2)
     s = soup(m)
     jitter = s.with_vertices(s.V + rng.uniform(-1e-7, 1e-7, size=s.V.shape))
     assert merge_duplicate_vertices(jitter, 0.0).n_vertices == s.n_vertices  # nothing exactly equal

@@ -10,7 +10,7 @@ import pytest
 from canonforms.canon.heat import HeatSolver
 from canonforms.canon.sampling import farthest_point_sampling
 
-from test_heat import grid, icosphere
+from meshes import grid, icosphere
 
 
 class CountingSolver:

@@ -7,14 +7,9 @@ import pytest
 
 from canonforms.canon import Mesh, MeshError, MeshReport, NonManifoldError, validate_mesh
 from canonforms.canon.validate import vertex_components
+from meshes import OCTA_F, OCTA_V
 
 # -- small awkward meshes ------------------------------------------------------------
-
-# regular octahedron: closed, manifold, oriented outward, Euler characteristic 2
-OCTA_V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
-OCTA_F = np.array(
-    [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]]
-)
 
 
 def grid(nx=3, ny=3):
