@@ -1,4 +1,4 @@
-// SMACOF Guttman transform: OpenCL twin of kernels/smacof.py.
+// SMACOF Guttman transform: OpenCL twin of kernels/smacof/ (passes.py, nonmetric_kernels.py).
 //
 // Defines prepended by the launcher: ROWS (rows a work-group owns, 4) and
 // ACC_FP64 (1 when the device has cl_khr_fp64: the stress history and the
@@ -153,7 +153,7 @@ __kernel void reduce_stress(
 
 // ---------------------------------------------------------------------------- non-metric kernels
 //
-// Sorted pairs as in kernels/smacof.py: ij[p] = i << 16 | j (i < j < 65536)
+// Sorted pairs as in kernels/smacof/nonmetric_kernels.py: ij[p] = i << 16 | j (i < j < 65536)
 // sorted by dissimilarity; tie group g holds pairs starts[g] .. starts[g + 1] - 1
 // (grouped = 0: one pair a group, starts unread); groups below g_first are
 // the zero (missing) dissimilarities and keep disparity 0.  Group-walking
@@ -234,7 +234,7 @@ __kernel void pava(
     for (int g = g_first + 1; g < G; ++g) {
         acc_t s, ws;
         group_point(gsum, gw, weighted, starts, grouped, g, &s, &ws);
-        // branch-light PAVA (see kernels/smacof.py): the current block always goes to the slot above
+        // branch-light PAVA (see kernels/smacof/nonmetric_kernels.py): the current block always goes to the slot above
         // the stack and is kept only when the new point lies above its mean, else the point is pooled
         const int push = cs * ws < s * cw;
         blk[3 * top + 3] = cs; blk[3 * top + 4] = cw; blk[3 * top + 5] = (acc_t)g;
