@@ -164,15 +164,21 @@ def test_warp_equals_opencl(rng):
         np.testing.assert_allclose(Dc, Dw, rtol=1e-5, atol=1e-7, err_msg=f"{method}: Warp vs OpenCL")
 
 
-def test_gpu_schedules_match_march(device, rng):
-    # the GPU schedules, run on every Warp device (on the Warp CPU too); n = 162 is not a
-    # multiple of the block, 41 sources not a multiple of the lanes' group of 32
+def _bumpy_sphere_rows(device, rng, step):
+    """A 162-vertex icosphere with perturbed radii, sources every ``step``-th vertex and their
+    ``march`` rows (the reference of the GPU schedules, run on Warp devices only)."""
     if device.startswith("opencl"):
         pytest.skip("the OpenCL twin implements the march schedule only")
     V, F = icosphere(2)
     V = V * (1.0 + 0.1 * rng.uniform(-1, 1, (len(V), 1)))
-    src = np.arange(0, 162, 4)
-    Dm = GeodesicSolver(V, F, device=device, schedule="march").distances(src)
+    src = np.arange(0, 162, step)
+    return V, F, src, GeodesicSolver(V, F, device=device, schedule="march").distances(src)
+
+
+def test_gpu_schedules_match_march(device, rng):
+    # the GPU schedules, run on every Warp device (on the Warp CPU too); n = 162 is not a
+    # multiple of the block, 41 sources not a multiple of the lanes' group of 32
+    V, F, src, Dm = _bumpy_sphere_rows(device, rng, 4)
     from canonforms.kernels.geodesic import GeodesicTuning, Propagator, build_topology, propagate
 
     topo = build_topology(V, F)
@@ -449,14 +455,9 @@ def test_fast_math_and_graph_replay_match_march(device, rng):
     # the CUDA forms of the sweep schedules: update kernels compiled with fast math (CUDA only;
     # the Warp CPU runs the precise build whatever the tuning) and the sweeps replayed as one
     # captured graph, or not: all must reach the march's fixed point.
-    if device.startswith("opencl"):
-        pytest.skip("the OpenCL twin implements the march schedule only")
     from canonforms.kernels import geodesic as geo
 
-    V, F = icosphere(2)
-    V = V * (1.0 + 0.1 * rng.uniform(-1, 1, (len(V), 1)))
-    src = np.arange(0, 162, 5)
-    Dm = GeodesicSolver(V, F, device=device, schedule="march").distances(src)
+    V, F, src, Dm = _bumpy_sphere_rows(device, rng, 5)
     topo = geo.build_topology(V, F)
     for schedule in ("sweep", "lanes"):
         for check_every, fast in ((1, True), (5, False)):
