@@ -99,6 +99,7 @@ def test_codebook_random_is_deterministic(rng):
     assert {w.tobytes() for w in a.words.astype(np.uint8)} <= {x.tobytes() for x in X}
 
 
+@pytest.mark.slow
 def test_codebook_kmeans_is_deterministic(rng):
     X = np.concatenate([_descs(rng, 200) // 4 + 64 * k for k in range(3)]).astype(np.uint8)
     a = Codebook.fit(X, n_words=3, method="kmeans", random_state=1)
@@ -346,6 +347,7 @@ def test_permuted_mirror_features_option(shapes, fitted):
         CMBOF(mirror_features="flip")
 
 
+@pytest.mark.slow
 def test_pipelined_descriptors_equal_serial_ones(shapes, fitted):
     """Posing the next mesh while SIFT threads describe the previous ones changes nothing."""
     cm, H = fitted

@@ -241,6 +241,7 @@ def check_gradient(V, F, S, W, **kw):
     return g
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("t", [None, 0.05])
 def test_gradient_sphere(t, rng):
     V, F = icosphere(1)
@@ -249,6 +250,7 @@ def test_gradient_sphere(t, rng):
     check_gradient(V, F, S, rng.standard_normal((3, len(V))), t=t)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("boundary", ["neumann", "dirichlet", "mean"])
 def test_gradient_boundary_modes(boundary, rng):
     V, F = grid(6, 5)
@@ -257,6 +259,7 @@ def test_gradient_boundary_modes(boundary, rng):
     check_gradient(V, F, S, rng.standard_normal((3, len(V))), boundary=boundary)
 
 
+@pytest.mark.slow
 def test_gradient_disconnected(rng):
     V, F = icosphere(0)
     V2 = np.r_[V, V + [4.0, 0, 0]] * (1 + 0.05 * rng.standard_normal((2 * len(V), 1)))
