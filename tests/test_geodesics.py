@@ -532,10 +532,7 @@ def _reference_topology(V, F, clamp):
     x = np.sum(av * ab, axis=1) / np.where(c > 0, c, 1)
     y = np.linalg.norm(np.cross(av, ab), axis=1) / np.where(c > 0, c, 1)
     c = np.where((c <= clamp * mean_len) | (y <= clamp * mean_len), 0.0, c)
-    c32 = c.astype(np.float32)
-    h = np.where(c32 > 0, np.float32(0.5) / np.where(c32 > 0, c32, np.float32(1)), 0)
-    geo = dict(geo=np.c_[c, x, y, np.linalg.norm(av, axis=1)],
-               lbh=np.c_[np.linalg.norm(Vp[tv] - Vp[tb], axis=1), h])
+    geo = dict(geo=np.c_[c, x, y, np.linalg.norm(av, axis=1)], lb=np.linalg.norm(Vp[tv] - Vp[tb], axis=1))
     ptr = np.searchsorted(tv, np.arange(n + 1))
     rel = [[k for k in range(len(tv)) if ta[k] == u] + [k for k in range(len(tv)) if tb[k] == u] for u in range(n)]
     relv = [sorted({int(tv[k]) for k in r}) for r in rel]
@@ -572,7 +569,7 @@ def test_topology_equals_plain_construction(rng, clamp):
         # each distinct relax vertex stands for at least one corner of the relax list
         assert np.all(np.diff(t.relv_ptr) <= np.diff(t.rel_ptr)), name
         assert t.nbytes == sum(getattr(t, f).nbytes for f in (
-            "ptr", "cv", "cab", "geo", "lbh", "rel_ptr", "rel_k", "bptr", "badj", "relv_ptr", "relv"))
+            "ptr", "cv", "cab", "geo", "lb", "rel_ptr", "rel_k", "bptr", "badj", "relv_ptr", "relv"))
 
 
 def test_kept_workspace_is_safe_across_threads(device):

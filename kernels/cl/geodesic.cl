@@ -3,7 +3,7 @@
  * One work-item per source row runs a label-correcting, heap-ordered march
  * with the point-source (circular wavefront) triangle update; see
  * kernels/geodesic/update.py for the update and kernels/geodesic/topology.py for
- * the packed corner layout (cab = (a, b), geo = (c, x, y, |va|), lbh = (|vb|, 0.5 / c)).  The operations and
+ * the packed corner layout (cab = (a, b), geo = (c, x, y, |va|), lb = |vb|).  The operations and
  * their order match the Warp kernel, so both give the same float32 values up to
  * rounding (no fused multiply-add is requested here; the compiler may contract).
  */
@@ -13,13 +13,13 @@
 #define GEO_BIG 1.0e30f
 #define GEO_HALF_BIG 0.5e30f
 
-inline float corner_value(float da, float db, float4 g, float2 bh, int tri)
+inline float corner_value(float da, float db, float4 g, float lb, int tri)
 {
     float c = g.x, x = g.y, y = g.z;
-    float best = fmin(da + g.w, db + bh.x);
+    float best = fmin(da + g.w, db + lb);
     if (tri != 0 && c > 0.0f && da < GEO_HALF_BIG && db < GEO_HALF_BIG) {
         /* source abscissa as a product, so that da ~ db >> c keeps its digits */
-        float sx = 0.5f * c + (da - db) * (da + db) * bh.y;
+        float sx = 0.5f * c + (da - db) * (da + db) / (2.0f * c);
         float h2 = (da - sx) * (da + sx);
         if (h2 >= 0.0f) {
             float sy = -sqrt(h2);
@@ -87,7 +87,7 @@ inline void heap_sift_down(__global const float *D, __global int *heap, __global
 
 __kernel void march(__global const int *src_ptr, __global const int *src_idx,
                     __global const int *cv, __global const int2 *cab,
-                    __global const float4 *geo, __global const float2 *lbh,
+                    __global const float4 *geo, __global const float *lb,
                     __global const int *rel_ptr, __global const int *rel_k,
                     const int n, const int tri, const float rtol,
                     __global float *Dall, __global int *heapall, __global int *posall,
@@ -129,7 +129,7 @@ __kernel void march(__global const int *src_ptr, __global const int *src_idx,
             int w = cv[k];
             float old = D[w];
             int2 ab = cab[k];
-            float val = corner_value(D[ab.x], D[ab.y], geo[k], lbh[k], tri);
+            float val = corner_value(D[ab.x], D[ab.y], geo[k], lb[k], tri);
             if (val < old - rtol * old) {
                 D[w] = val;
                 int i = pos[w];

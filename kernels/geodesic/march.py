@@ -30,7 +30,7 @@ wp = warp()
 def march_kernel(
     src_ptr: wp.array(dtype=wp.int32), src_idx: wp.array(dtype=wp.int32),
     cv: wp.array(dtype=wp.int32), cab: wp.array(dtype=wp.vec2i), geo: wp.array(dtype=wp.vec4),
-    lbh: wp.array(dtype=wp.vec2),
+    lb: wp.array(dtype=float),
     rel_ptr: wp.array(dtype=wp.int32), rel_k: wp.array(dtype=wp.int32),
     tri: int, rtol: float,
     D: wp.array2d(dtype=float), heap: wp.array2d(dtype=wp.int32), pos: wp.array2d(dtype=wp.int32),
@@ -66,7 +66,7 @@ def march_kernel(
             k = rel_k[e]
             w = cv[k]
             old = D[r, w]
-            val = corner_at(D, r, k, cab, geo, lbh, tri)
+            val = corner_at(D, r, k, cab, geo, lb, tri)
             if val < old - rtol * old:
                 D[r, w] = val
                 i = pos[r, w]
@@ -97,7 +97,7 @@ class MarchRunner:
             # rows a..b-1: views of the batch arrays, the source CSR re-based to row a
             wp.launch(march_kernel, dim=b - a, device=d, inputs=[
                 wp.array(sp[a:b + 1], dtype=wp.int32, device=d), sid,
-                t.cv, t.cab, t.geo, t.lbh, t.rel_ptr, t.rel_k,
+                t.cv, t.cab, t.geo, t.lb, t.rel_ptr, t.rel_k,
                 int(tri), self.rtol, D[a:b], heap[a:b], pos[a:b], npop[a:b]])
 
         nthr = min(self.threads, batch) if self.dev.is_cpu else 1
@@ -130,7 +130,7 @@ class MarchRunner:
         pos = cl.Buffer(t.ctx, mf.READ_WRITE, max(batch * n * 4, 4))
         npop = np.empty(batch, dtype=np.int32)
         npb = cl.Buffer(t.ctx, mf.READ_WRITE, max(batch * 4, 4))
-        self._cl_march(t.queue, (batch,), None, spb, sib, t.cv, t.cab, t.geo, t.lbh, t.rel_ptr,
+        self._cl_march(t.queue, (batch,), None, spb, sib, t.cv, t.cab, t.geo, t.lb, t.rel_ptr,
                        t.rel_k, np.int32(n), np.int32(int(tri)), np.float32(self.rtol), Db, heap, pos, npb)
         cl.enqueue_copy(t.queue, D, Db)
         cl.enqueue_copy(t.queue, npop, npb)

@@ -29,8 +29,8 @@ __all__ = ["Propagator"]
 wp = warp()
 
 #: the topology arrays every backend reads
-_TOPO_FIELDS = ("ptr", "cv", "cab", "geo", "lbh", "rel_ptr", "rel_k", "bptr", "badj", "relv_ptr", "relv")
-_WARP_DTYPES = {"cab": wp.vec2i, "geo": wp.vec4, "lbh": wp.vec2}
+_TOPO_FIELDS = ("ptr", "cv", "cab", "geo", "lb", "rel_ptr", "rel_k", "bptr", "badj", "relv_ptr", "relv")
+_WARP_DTYPES = {"cab": wp.vec2i, "geo": wp.vec4, "lb": wp.float32}
 
 
 class _WarpTopo:

@@ -119,7 +119,7 @@ def sweep_update_kernel(
     kbuf: wp.array(dtype=wp.int32), inner: int, block: int, nthreads: int, delta: float,
     count: wp.array(dtype=wp.int32), items: wp.array(dtype=wp.int32),
     ptr: wp.array(dtype=wp.int32), cab: wp.array(dtype=wp.vec2i), geo: wp.array(dtype=wp.vec4),
-    lbh: wp.array(dtype=wp.vec2),
+    lb: wp.array(dtype=float),
     relv_ptr: wp.array(dtype=wp.int32), relv: wp.array(dtype=wp.int32),
     tri: int, rtol: float,
     D: wp.array2d(dtype=float), stamp: wp.array2d(dtype=wp.int32), pend: wp.array2d(dtype=wp.int32),
@@ -150,7 +150,7 @@ def sweep_update_kernel(
                     old = D[r, v]
                     best = old
                     for q in range(ptr[v], ptr[v + 1]):
-                        best = wp.min(best, corner_at(D, r, q, cab, geo, lbh, tri))
+                        best = wp.min(best, corner_at(D, r, q, cab, geo, lb, tri))
                     if best < old - rtol * old:
                         if best < thresh:
                             D[r, v] = best
@@ -174,7 +174,7 @@ def sweep_update_kernel(
 def relax_cell(D: wp.array2d(dtype=float), dirty: wp.array2d(dtype=wp.int32), r: int, v: int, need: int,
                tick0: int, tick: int, thresh: float, rtol: float, tri: int,
                ptr: wp.array(dtype=wp.int32), cab: wp.array(dtype=wp.vec2i), geo: wp.array(dtype=wp.vec4),
-               lbh: wp.array(dtype=wp.vec2), relv_ptr: wp.array(dtype=wp.int32), relv: wp.array(dtype=wp.int32)):
+               lb: wp.array(dtype=float), relv_ptr: wp.array(dtype=wp.int32), relv: wp.array(dtype=wp.int32)):
     """One Gauss-Seidel visit of cell ``(r, v)`` in the ``lanes`` schedule:
     ``(moved, waiting, corner evaluations)``.
 
@@ -192,7 +192,7 @@ def relax_cell(D: wp.array2d(dtype=float), dirty: wp.array2d(dtype=wp.int32), r:
         q1 = ptr[v + 1]
         res[2] = q1 - q0
         for q in range(q0, q1):
-            best = wp.min(best, corner_at(D, r, q, cab, geo, lbh, tri))
+            best = wp.min(best, corner_at(D, r, q, cab, geo, lb, tri))
         if best < old - rtol * old:
             if best < thresh:
                 D[r, v] = best
@@ -230,7 +230,7 @@ def lanes_update_kernel(
     kbuf: wp.array(dtype=wp.int32), inner: int, block: int, lanes: int, nwarps: int, batch: int, delta: float,
     count: wp.array(dtype=wp.int32), items: wp.array(dtype=wp.int32),
     ptr: wp.array(dtype=wp.int32), cab: wp.array(dtype=wp.vec2i), geo: wp.array(dtype=wp.vec4),
-    lbh: wp.array(dtype=wp.vec2),
+    lb: wp.array(dtype=float),
     relv_ptr: wp.array(dtype=wp.int32), relv: wp.array(dtype=wp.int32),
     tri: int, rtol: float,
     D: wp.array2d(dtype=float), stamp: wp.array2d(dtype=wp.int32), pend: wp.array2d(dtype=wp.int32),
@@ -276,7 +276,7 @@ def lanes_update_kernel(
                     v = v0 + s
                     if it % 2 == 1:
                         v = v1 - 1 - s
-                    c = relax_cell(D, dirty, r, v, need, tick0, tick0 + it, thresh, rtol, tri, ptr, cab, geo, lbh,
+                    c = relax_cell(D, dirty, r, v, need, tick0, tick0 + it, thresh, rtol, tri, ptr, cab, geo, lb,
                                    relv_ptr, relv)
                     moved = wp.max(moved, c[0])
                     waiting = wp.max(waiting, c[1])
@@ -433,7 +433,7 @@ class SweepRunner:
             ws.launches = self._sweep_launches(
                 ws, (batch, nchunk), chunk, update, nthreads, [
                     ws.kbuf, inner, BLOCK_VERTICES, nthreads, float(delta), ws.count, ws.items, t.ptr, t.cab, t.geo,
-                    t.lbh, t.relv_ptr, t.relv, int(tri), self.rtol,
+                    t.lb, t.relv_ptr, t.relv, int(tri), self.rtol,
                     ws.D, ws.stamp, ws.pend, ws.dirty])
             return ws
 
@@ -463,7 +463,7 @@ class SweepRunner:
             ws.launches = self._sweep_launches(
                 ws, (groups, nchunk), chunk, update, nthreads, [
                     ws.kbuf, inner, BLOCK_VERTICES, LANE_ROWS, nwarps, batch, float(delta), ws.count, ws.items, t.ptr, t.cab, t.geo,
-                    t.lbh, t.relv_ptr, t.relv, int(tri), self.rtol, ws.D.transpose(), ws.stamp, ws.pend,
+                    t.lb, t.relv_ptr, t.relv, int(tri), self.rtol, ws.D.transpose(), ws.stamp, ws.pend,
                     ws.dirty.transpose(), ws.evals])
             return ws
 

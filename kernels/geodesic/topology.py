@@ -11,12 +11,11 @@ layout ``a = (0, 0)``, ``b = (c, 0)``, ``v = (x, y)``, ``y > 0``, packed as
 
 * ``cab (L, 2) int32``: ``(a, b)``;
 * ``geo (L, 4) float32``: ``(c, x, y, |va|)``;
-* ``lbh (L, 2) float32``: ``(|vb|, 0.5 / c)`` (``c = 0`` and ``0.5 / c = 0``
-  where the triangle update is switched off for a degenerate or thin face).
+* ``lb (L,) float32``: ``|vb|``
 
-Three loads a corner and no division in the update; the Warp kernels read
-them as ``vec2i``/``vec4``/``vec2`` and the OpenCL twin as ``int2``/``float4``
-/``float2``.
+(``c = 0`` where the triangle update is switched off for a degenerate or thin
+face). Three loads a corner; the Warp kernels read them as ``vec2i``/``vec4``
+/``float`` and the OpenCL twin as ``int2``/``float4``/``float``.
 """
 
 from __future__ import annotations
@@ -36,7 +35,7 @@ class GeodesicTopology:
     """Packed per-corner arrays of a mesh, in a locality-preserving vertex order.
 
     Vertex ``perm[i]`` of the input is vertex ``i`` of the kernels
-    (``inv[perm[i]] == i``). ``ptr``/``cv``/``cab``/``geo``/``lbh``: the
+    (``inv[perm[i]] == i``). ``ptr``/``cv``/``cab``/``geo``/``lb``: the
     corners (see the module docstring). ``rel_ptr``/``rel_k`` list, for each
     vertex ``u``, the corners whose ``a`` or ``b`` is ``u`` (what ``u``
     relaxes in ``march``). ``relv_ptr``/``relv`` list, for each vertex ``u``,
@@ -53,7 +52,7 @@ class GeodesicTopology:
     cv: np.ndarray
     cab: np.ndarray
     geo: np.ndarray
-    lbh: np.ndarray
+    lb: np.ndarray
     rel_ptr: np.ndarray
     rel_k: np.ndarray
     nblk: int
@@ -70,7 +69,7 @@ class GeodesicTopology:
     @property
     def nbytes(self) -> int:
         return int(sum(getattr(self, f).nbytes for f in (
-            "ptr", "cv", "cab", "geo", "lbh", "rel_ptr", "rel_k", "bptr", "badj", "relv_ptr", "relv")))
+            "ptr", "cv", "cab", "geo", "lb", "rel_ptr", "rel_k", "bptr", "badj", "relv_ptr", "relv")))
 
 
 def _stable_order(keys: np.ndarray, bound: int) -> np.ndarray:
@@ -176,12 +175,10 @@ def build_topology(V: np.ndarray, F: np.ndarray, *, clamp: float = 1e-8,
     # c = 0 switches the triangle update off in the kernels (edge updates remain)
     c[thin] = 0.0
     c32 = c.astype(np.float32)
-    with np.errstate(divide="ignore"):
-        h = np.where(c32 > 0, np.float32(0.5) / np.where(c32 > 0, c32, np.float32(1)), np.float32(0))
     cab = np.ascontiguousarray(np.stack([ta, tb], 1), dtype=np.int32)
     geo = np.ascontiguousarray(np.stack([c32, x.astype(np.float32), y.astype(np.float32), la], 1),
                                dtype=np.float32)
-    lbh = np.ascontiguousarray(np.stack([lb, h.astype(np.float32)], 1), dtype=np.float32)
+    lb = np.ascontiguousarray(lb, dtype=np.float32)
 
     ptr = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(np.bincount(Fp.reshape(-1), minlength=n), out=ptr[1:])
@@ -226,7 +223,7 @@ def build_topology(V: np.ndarray, F: np.ndarray, *, clamp: float = 1e-8,
     le = la[la > 0]
     i32 = lambda a: np.ascontiguousarray(a, dtype=np.int32)  # noqa: E731
     return GeodesicTopology(
-        n=n, perm=perm, inv=inv, ptr=ptr, cv=i32(tv), cab=cab, geo=geo, lbh=lbh,
+        n=n, perm=perm, inv=inv, ptr=ptr, cv=i32(tv), cab=cab, geo=geo, lb=lb,
         rel_ptr=rel_ptr, rel_k=i32(rel), nblk=nblk, bptr=bptr, badj=i32(bdst),
         relv_ptr=relv_ptr, relv=i32(relv), mean_edge=float(le.mean()) if le.size else 1.0,
     )

@@ -47,18 +47,18 @@ TICKS_W = wp.constant(TICKS_PER_SWEEP)
 
 
 @wp.func
-def corner_value(da: float, db: float, g: wp.vec4, bh: wp.vec2, tri: int) -> float:
+def corner_value(da: float, db: float, g: wp.vec4, lb: float, tri: int) -> float:
     """Best value corner ``(v, a, b)`` offers ``v``: two edge updates and the point-source update.
 
-    ``g = (c, x, y, |va|)``, ``bh = (|vb|, 0.5 / c)`` (the packed corner).
+    ``g = (c, x, y, |va|)``, ``lb = |vb|`` (the packed corner).
     """
     c = g[0]
     x = g[1]
     y = g[2]
-    best = wp.min(da + g[3], db + bh[0])
+    best = wp.min(da + g[3], db + lb)
     if tri != 0 and c > 0.0 and da < HALF_BIG_W and db < HALF_BIG_W:
         # source abscissa, written as a product so that da ~ db >> c keeps its digits
-        sx = 0.5 * c + (da - db) * (da + db) * bh[1]
+        sx = 0.5 * c + (da - db) * (da + db) / (2.0 * c)
         h2 = (da - sx) * (da + sx)
         if h2 >= 0.0:
             sy = -wp.sqrt(h2)
@@ -75,10 +75,10 @@ def corner_value(da: float, db: float, g: wp.vec4, bh: wp.vec2, tri: int) -> flo
 
 @wp.func
 def corner_at(D: wp.array2d(dtype=float), r: int, q: int, cab: wp.array(dtype=wp.vec2i),
-              geo: wp.array(dtype=wp.vec4), lbh: wp.array(dtype=wp.vec2), tri: int) -> float:
+              geo: wp.array(dtype=wp.vec4), lb: wp.array(dtype=float), tri: int) -> float:
     """:func:`corner_value` of packed corner ``q`` for row ``r`` of ``D`` (``[row, vertex]``)."""
     ab = cab[q]
-    return corner_value(D[r, ab[0]], D[r, ab[1]], geo[q], lbh[q], tri)
+    return corner_value(D[r, ab[0]], D[r, ab[1]], geo[q], lb[q], tri)
 
 
 @wp.func
