@@ -32,6 +32,9 @@ import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_model, device_name  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 METHODS = ("geodesics", "classic_mds", "ls_mds", "nonmetric_mds", "fast_mds", "accelerated_mds_10", "accelerated_mds_20")
 
@@ -42,7 +45,7 @@ sys.path.insert(0, {bench!r})
 from canonforms.canon import Mesh, canonical_form, simplify
 from canonforms.canon.memory import MemoryPlanError
 from canonforms.canon.meshops import icosphere
-from meshes_geodesic import bent_tube
+from common import bent_tube
 
 def status(key):
     for line in open("/proc/self/status"):
@@ -91,27 +94,6 @@ except MemoryPlanError as e:
     res["refused"] = str(e)
 print("RESULT " + json.dumps(res))
 """
-
-
-def cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def card_name(device: str) -> str:
-    if not device.startswith("cuda"):
-        return "-"
-    try:
-        out = subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"],
-                             capture_output=True, text=True, timeout=20).stdout.strip().splitlines()
-        return out[0] if out else "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def run_case(shape, n, method, device, repeat, timeout):
@@ -167,7 +149,7 @@ def main(argv=None):
         r = run_case(sh, n, m, a.device, a.repeat, a.timeout)
         rows.append(r)
         print(json.dumps(r), flush=True)
-    meta = dict(date=time.strftime("%Y-%m-%d %H:%M"), device=a.device, card=card_name(a.device), cpu=cpu_model(),
+    meta = dict(date=time.strftime("%Y-%m-%d %H:%M"), device=a.device, card=device_name(a.device), cpu=cpu_model(),
                 cores=os.cpu_count(), python=platform.python_version(), repeat=a.repeat)
     fits = {}
     for sh in a.shapes.split(","):

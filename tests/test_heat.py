@@ -15,33 +15,11 @@ from canonforms.canon.heat import (
     mesh_components,
 )
 from canonforms.canon.operators import edge_adjacency
-
-
-# ----------------------------------------------------------------------------- meshes
-
-def grid(nx, ny, size=1.0):
-    """Flat ``nx x ny`` grid on ``[0, size]^2``, two triangles a cell (has a boundary)."""
-    x, y = np.meshgrid(np.linspace(0, size, nx), np.linspace(0, size, ny), indexing="ij")
-    V = np.c_[x.ravel(), y.ravel(), np.zeros(nx * ny)]
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
-    F = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
-    return V, F
-
-
-from canonforms.canon.meshops import icosphere  # noqa: E402
+from meshes import grid, icosphere, two_spheres
 
 
 def great_circle(V, S):
     return np.arccos(np.clip(V[S] @ V.T, -1.0, 1.0))
-
-
-def two_spheres():
-    V, F = icosphere(1)
-    V2 = np.r_[V, V + [5.0, 0.0, 0.0]]
-    F2 = np.r_[F, F + len(V)]
-    return V, F, V2, F2
 
 
 # ----------------------------------------------------------------------------- analytic cases
@@ -263,6 +241,7 @@ def check_gradient(V, F, S, W, **kw):
     return g
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("t", [None, 0.05])
 def test_gradient_sphere(t, rng):
     V, F = icosphere(1)
@@ -271,6 +250,7 @@ def test_gradient_sphere(t, rng):
     check_gradient(V, F, S, rng.standard_normal((3, len(V))), t=t)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("boundary", ["neumann", "dirichlet", "mean"])
 def test_gradient_boundary_modes(boundary, rng):
     V, F = grid(6, 5)
@@ -279,6 +259,7 @@ def test_gradient_boundary_modes(boundary, rng):
     check_gradient(V, F, S, rng.standard_normal((3, len(V))), boundary=boundary)
 
 
+@pytest.mark.slow
 def test_gradient_disconnected(rng):
     V, F = icosphere(0)
     V2 = np.r_[V, V + [4.0, 0, 0]] * (1 + 0.05 * rng.standard_normal((2 * len(V), 1)))

@@ -8,7 +8,7 @@ paper does.
 
 from ..registry import METHODS
 from . import original  # noqa: F401  (registers "original")
-from . import mds  # noqa: F401  (registers the MDS rows: classic, fast, LS, non-metric, accelerated)
+from . import geodesic_mds  # noqa: F401  (registers the MDS rows: classic, fast, LS, non-metric, accelerated)
 from . import constrained_mds  # noqa: F401  (registers "constrained_mds")
 from . import spectral  # noqa: F401  (registers "gps")
 from . import euclidean  # noqa: F401  (registers "euclidean_random", "euclidean_normalised")
