@@ -12,3 +12,6 @@ __all__ += ["CMBOF"]
 from .datasets import Dataset, load_dataset
 from .synthetic import generate_model, SYNTHETIC_CLASSES
 __all__ += ["Dataset", "load_dataset", "generate_model", "SYNTHETIC_CLASSES"]
+
+from .spatial_pyramid import SpatialPyramid3D
+__all__ += ["SpatialPyramid3D"]

@@ -62,7 +62,7 @@ import numpy as np
 
 from canonforms.canon.mesh import Mesh
 
-from .features import Codebook, mirror_descriptors
+from .features import Codebook, mirror_descriptors, order_free_rows
 from .pose import POSE_METHODS, Pose, pose_normalise
 from .views import N_VIEWS, rotation_permutations, symmetry_permutations, view_directions, view_frames
 
@@ -129,7 +129,10 @@ class CMBOF:
     device : str, optional
         Device of the renderer and the clock-matching kernel.
     random_state : int
-        Seeds the codebook and the rectilinearity restarts.
+        Seeds the codebook and the rectilinearity restarts.  The codebook is
+        drawn from the pooled descriptors in a canonical order
+        (:func:`~canonforms.retrieval.features.order_free_rows`), so it does
+        not depend on the order of the fitted meshes.
     progress : bool
         Show tqdm progress bars.
     n_jobs : int, optional
@@ -145,11 +148,21 @@ class CMBOF:
         features (about a fifth) are reproduced exactly; the others differ
         as much as a quarter-turned image's do, and a mirrored copy is then no
         longer at distance about 0 (see the module notes).
+    n_codebooks : int
+        Codebooks fitted, with seeds ``random_state + i`` (the first is
+        ``random_state`` itself, the default behaviour).  :meth:`distance_matrix`
+        keeps every codebook's matrix in ``distance_matrices_`` so that a table
+        can report the mean and spread over codebooks; :meth:`transform` and
+        :meth:`distances` use the first.
 
     Attributes
     ----------
     codebook_ : Codebook
-        Set by :meth:`fit`.
+        Set by :meth:`fit` (the first of ``codebooks_``).
+    codebooks_ : list of Codebook
+        All ``n_codebooks`` codebooks.
+    distance_matrices_ : (n_codebooks, N, N) float64
+        Set by :meth:`distance_matrix`.
     poses_ : list of Pose
         Poses of the shapes of the last :meth:`transform` / :meth:`fit`.
     timings_ : dict
@@ -186,6 +199,7 @@ class CMBOF:
         n_jobs: int | None = None,
         mirror_features: str = "recompute",
         pipeline: bool = True,
+        n_codebooks: int = 1,
     ):
         if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or resolution < 16:
             raise ValueError(f"resolution must be an int >= 16, got {resolution!r}")
@@ -215,6 +229,13 @@ class CMBOF:
         self.n_jobs = n_jobs
         self.mirror_features = mirror_features
         self.pipeline = bool(pipeline)
+        if isinstance(n_codebooks, bool) or not isinstance(n_codebooks, (int, np.integer)) or n_codebooks < 1:
+            raise ValueError(f"n_codebooks must be a positive int, got {n_codebooks!r}")
+        if n_codebooks > 1 and random_state is None:
+            raise ValueError("n_codebooks > 1 needs an integer random_state (the codebooks use seeds"
+                             " random_state + i)")
+        self.n_codebooks = int(n_codebooks)
+        self.codebooks_: list[Codebook] = []
         self.codebook_: Codebook | None = None
         self.poses_: list[Pose] = []
         self.timings_: dict = {}
@@ -315,8 +336,14 @@ class CMBOF:
         pool = [v for views in feats for v in views[:N_VIEWS] if v.shape[0]]
         if not pool:
             raise ValueError("no SIFT features were found in any view of the fitted shapes")
-        X = np.concatenate(pool)
-        self.codebook_ = Codebook.fit(X, n_words=self.n_words, method=self.codebook, random_state=self.random_state)
+        # canonical order: the codebook must not depend on the order of the input meshes
+        X = order_free_rows(np.concatenate(pool))
+        self.codebooks_ = [
+            Codebook.fit(X, n_words=self.n_words, method=self.codebook,
+                         random_state=self.random_state if c == 0 else int(self.random_state) + c)
+            for c in range(self.n_codebooks)
+        ]
+        self.codebook_ = self.codebooks_[0]
         self.n_fit_descriptors_ = int(X.shape[0])
 
     def _histograms(self, feats) -> np.ndarray:
@@ -439,12 +466,27 @@ class CMBOF:
         return H.astype(np.float32, copy=False)
 
     def distance_matrix(self, meshes: Sequence[Mesh]) -> np.ndarray:
-        """All-pairs CM-BOF distances ``(N, N) float64``; fits the codebook on ``meshes`` if not fitted."""
+        """All-pairs CM-BOF distances ``(N, N) float64``; fits the codebooks on ``meshes`` if not fitted.
+
+        The views are rendered and described once; every codebook's matrix is
+        kept in ``distance_matrices_`` and the first one's is returned.
+        """
+        meshes = _check_meshes(meshes)
+        self.timings_ = {}
+        feats = self._features(meshes)
         if self.codebook_ is None:
-            H = self.fit_transform(meshes)
-        else:
-            H = self.transform(meshes)
-        return self.distances(H)
+            self._fit_codebook(feats)
+        first = self.codebook_
+        books = self.codebooks_ or [first]
+        Ds = []
+        try:
+            for cb in books:
+                self.codebook_ = cb
+                Ds.append(self.distances(self._histograms(feats)))
+        finally:
+            self.codebook_ = first
+        self.distance_matrices_ = np.stack(Ds)
+        return Ds[0]
 
     def __repr__(self) -> str:
         return (

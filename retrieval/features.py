@@ -32,6 +32,7 @@ __all__ = [
     "mirror_permutation",
     "mirror_descriptors",
     "Codebook",
+    "order_free_rows",
 ]
 
 #: OpenCV SIFT parameters (``cv2.SIFT_create`` keywords) used unless overridden.
@@ -293,6 +294,50 @@ def _as_descriptors(X, name="descriptors") -> np.ndarray:
     if X.dtype.kind not in "fiu":
         raise ValueError(f"{name} must be numeric, got dtype {X.dtype}")
     return X
+
+
+def order_free_rows(X) -> np.ndarray:
+    """The rows of ``X`` in a canonical order that depends only on their multiset.
+
+    Pooled descriptors are concatenated in the order of the input shapes; a
+    codebook drawn from (or k-means seeded on) that pool would change with it.
+    Sorting the rows by a 64-bit hash of their bytes, ties by the row contents,
+    makes the pool -- and every codebook drawn from it with a given seed --
+    independent of the input order.
+
+    Parameters
+    ----------
+    X : (M, d) array
+
+    Returns
+    -------
+    Y : (M, d) array, same dtype
+        A row permutation of ``X``; equal rows are adjacent (their relative
+        order is immaterial).
+    """
+    X = np.ascontiguousarray(X)
+    if X.ndim != 2:
+        raise ValueError(f"X must be (M, d), got shape {X.shape}")
+    if X.shape[0] < 2:
+        return X.copy()
+    B = X.view(np.uint8).reshape(X.shape[0], -1)
+    # fixed odd multipliers: a row's hash is sum_j byte_j * W_j mod 2^64 (wrap-around is intended)
+    W = np.random.default_rng(0x5EED).integers(1, 2**63 - 1, size=B.shape[1], dtype=np.uint64) | np.uint64(1)
+    h = np.empty(B.shape[0], np.uint64)
+    for s in range(0, B.shape[0], _BLOCK * 16):
+        h[s:s + _BLOCK * 16] = (B[s:s + _BLOCK * 16].astype(np.uint64) * W[None]).sum(1, dtype=np.uint64)
+    order = np.argsort(h, kind="stable")
+    hs = h[order]
+    dup = np.flatnonzero(hs[1:] == hs[:-1])
+    if dup.size:
+        # equal hashes: order each run by the row bytes, so colliding distinct rows are ordered too
+        bounds = np.flatnonzero(np.concatenate([[True], hs[1:] != hs[:-1], [True]]))
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if b - a > 1:
+                seg = order[a:b]
+                keys = B[seg].T[::-1]
+                order[a:b] = seg[np.lexsort(keys)]
+    return X[order]
 
 
 @dataclass(frozen=True, eq=False)
