@@ -90,6 +90,8 @@ class SpatialPyramid3D:
         Pyramid depth ``L`` (levels ``0..L``; default 2: 1, 8 and 64 cells).
     params : Surf3DParams
         Detector and descriptor settings (default: 256^3 grid, three octaves).
+    resolution, base_step : int, optional
+        Shortcuts overriding ``params.resolution`` and ``params.base_step``.
     pose : {"pca", "none"}
         Frame the shape is voxelised in (``"none"``: only normalised).
     max_pool : int
@@ -127,6 +129,8 @@ class SpatialPyramid3D:
         n_words: int = 200,
         levels: int = 2,
         params: Surf3DParams | None = None,
+        resolution: int | None = None,
+        base_step: int | None = None,
         pose: str = "pca",
         max_pool: int = 50_000,
         kmeans_iter: int = 20,
@@ -147,7 +151,11 @@ class SpatialPyramid3D:
             raise ValueError(f"n_codebooks must be >= 1, got {n_codebooks!r}")
         self.n_words = int(n_words)
         self.levels = int(levels)
-        self.params = params or Surf3DParams()
+        import dataclasses
+
+        params = params or Surf3DParams()
+        over = {k: int(v) for k, v in (("resolution", resolution), ("base_step", base_step)) if v is not None}
+        self.params = dataclasses.replace(params, **over) if over else params
         self.pose = pose
         self.max_pool = int(max_pool)
         self.kmeans_iter = int(kmeans_iter)

@@ -1,0 +1,46 @@
+"""Vocabularies independent of the order of the input meshes (CM-BOF; 3DSP in test_spatial_pyramid)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from canonforms.retrieval import CMBOF
+from canonforms.retrieval.features import order_free_rows
+from test_cmbof import _bumpy
+
+
+def test_order_free_rows_is_a_permutation_independent_of_order(rng):
+    X = rng.integers(0, 4, (500, 6)).astype(np.uint8)  # many duplicate rows
+    Y = order_free_rows(X)
+    assert Y.dtype == X.dtype and Y.shape == X.shape
+    np.testing.assert_array_equal(np.sort(Y.view("V6").ravel()), np.sort(X.view("V6").ravel()))
+    for _ in range(3):
+        np.testing.assert_array_equal(order_free_rows(X[rng.permutation(500)]), Y)
+    F = rng.normal(size=(50, 162)).astype(np.float32)
+    np.testing.assert_array_equal(order_free_rows(F[::-1]), order_free_rows(F))
+    with pytest.raises(ValueError, match=r"\(M, d\)"):
+        order_free_rows(np.zeros(3))
+
+
+@pytest.mark.parametrize("codebook", ["random", "kmeans"])
+def test_cmbof_shuffled_inputs_permute_the_distance_matrix(codebook):
+    shapes = [_bumpy(s, sub=2) for s in range(4)]
+    kw = dict(resolution=64, n_words=16, pose="pca", codebook=codebook, progress=False)
+    D = CMBOF(**kw).distance_matrix(shapes)
+    perm = np.array([2, 0, 3, 1])
+    D2 = CMBOF(**kw).distance_matrix([shapes[i] for i in perm])
+    np.testing.assert_allclose(D2, D[np.ix_(perm, perm)], rtol=0, atol=1e-6)
+
+
+def test_cmbof_n_codebooks():
+    shapes = [_bumpy(s, sub=2) for s in range(3)]
+    kw = dict(resolution=64, n_words=16, pose="pca", progress=False)
+    D = CMBOF(**kw).distance_matrix(shapes)
+    cm = CMBOF(n_codebooks=3, **kw)
+    D3 = cm.distance_matrix(shapes)
+    assert cm.distance_matrices_.shape == (3, 3, 3) and len(cm.codebooks_) == 3
+    np.testing.assert_allclose(D3, D, atol=1e-6)  # the first codebook is the default one
+    assert not np.array_equal(cm.codebooks_[1].words, cm.codebooks_[0].words)
+    with pytest.raises(ValueError, match="n_codebooks"):
+        CMBOF(n_codebooks=0)
