@@ -229,7 +229,7 @@ def run_retrieval(ds, methods, forms, frameworks, args, out, log):
                 continue
             t0 = time.perf_counter()
             try:
-                fw = cls(device=args.device, progress=args.progress)
+                fw = cls(device=args.device, progress=args.progress, **args.fw_options.get(fkey, {}))
                 D = fw.distance_matrix([forms[m][i] for i in ok])
             except Exception as exc:
                 log(f"FAILED {flabel} on {m}: {type(exc).__name__}: {exc}")
@@ -374,6 +374,8 @@ def parse_args(argv=None):
                    " folders: simplify larger meshes to this many (the paper used 2,000)")
     p.add_argument("--methods", default="all", help="comma-separated registry keys, or 'all'")
     p.add_argument("--frameworks", default="all", help="comma-separated: cmbof,3dsp, or 'all' (available)")
+    p.add_argument("--fw-options", type=json.loads, default={},
+                   help='JSON keywords per framework, e.g. \'{"3dsp": {"resolution": 128}, "cmbof": {"n_words": 500}}\'')
     p.add_argument("--out", default=str(ROOT / "out" / "bench"), help="output folder")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="local worker processes")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (fan out over a cluster)")
