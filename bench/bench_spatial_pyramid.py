@@ -141,18 +141,22 @@ def main(argv=None) -> int:
     V = m.V @ pca_rotation(m.V, m.F).T
     params = Surf3DParams(resolution=args.resolution)
     surf3d_features(V, m.F, params=params, device=dev)  # warm-up: kernel compile, first allocations
-    stages = []
+    stages, cpu_s = [], []
     for _ in tqdm(range(repeats), desc="descriptor", leave=False):
+        c0 = time.process_time()
         f = surf3d_features(V, m.F, params=params, device=dev)
+        cpu_s.append(time.process_time() - c0)
         stages.append(f.timings)
     tot = [s["total"] for s in stages]
     res["descriptor"] = {
         "triangles": int(mesh.F.shape[0]), "resolution": args.resolution, "keypoints": int(f.points.shape[0]),
         "median_s": float(np.median(tot)), "min_s": float(np.min(tot)), "max_s": float(np.max(tot)),
+        "process_cpu_median_s": float(np.median(cpu_s)),
         "stages_median_s": {k: float(np.median([s[k] for s in stages])) for k in stages[0]},
     }
     print(f"descriptor ({mesh.F.shape[0]} triangles, {args.resolution}^3): median {np.median(tot):.3f} s"
-          f" [{np.min(tot):.3f}, {np.max(tot):.3f}], {f.points.shape[0]} keypoints;"
+          f" [{np.min(tot):.3f}, {np.max(tot):.3f}] (process CPU {np.median(cpu_s):.3f} s),"
+          f" {f.points.shape[0]} keypoints;"
           f" stages {res['descriptor']['stages_median_s']}", flush=True)
     if not args.quick:
         _, tp = timed(lambda: surf3d_features(V, m.F, params=params, device=dev, host=True), 1)
@@ -174,8 +178,10 @@ def main(argv=None) -> int:
     res["correct_matching"] = ok_m
     desc = fake_pyramids(sp, args.shapes, rng)
     sp.distances(desc)  # warm-up
+    c0 = time.process_time()
     _, tm = timed(lambda: sp.distances(desc), repeats)
     res["matching"] = {"shapes": args.shapes, "pairs": args.shapes**2, "median_s": float(np.median(tm)),
+                       "process_cpu_mean_s": (time.process_time() - c0) / repeats,
                        "min_s": float(np.min(tm)), "max_s": float(np.max(tm))}
     print(f"all-pairs matching of {args.shapes} pyramids: median {np.median(tm):.3f} s", flush=True)
     if not dev.is_cpu:
@@ -198,6 +204,8 @@ def main(argv=None) -> int:
           f" | {res['descriptor']['min_s']:.3f} | {res['descriptor']['max_s']:.3f} |",
           f"| all-pairs matching, {args.shapes} shapes | {res['matching']['median_s']:.3f}"
           f" | {res['matching']['min_s']:.3f} | {res['matching']['max_s']:.3f} |", "",
+          f"process CPU seconds (the machine may be shared): descriptor"
+          f" {res['descriptor']['process_cpu_median_s']:.3f}, matching {res['matching']['process_cpu_mean_s']:.3f}", "",
           f"stages (median s): {res['descriptor']['stages_median_s']}", "",
           f"correct: features {res['correct_features']}, matching {res['correct_matching']}"]
     if "numpy_twins_s" in res["descriptor"]:

@@ -518,8 +518,9 @@ def nms_refine(R, *, threshold: float, max_keypoints: int = 1 << 16, device=None
 
     Parameters
     ----------
-    R : (S, n, n, n) float32 array or flat warp.array with ``shape=`` implied
-        Responses of one octave (:func:`hessian_responses`); ``S >= 3``.
+    R : (S, n, n, n) float32 array, or a tuple ``(warp_array, S, n)``
+        Responses of one octave (:func:`hessian_responses`; the tuple form
+        takes its flat device output as it is); ``S >= 3``.
     threshold : float
         Smallest response kept.
     max_keypoints : int

@@ -21,14 +21,15 @@ Pipeline (the conventions of every step are in :mod:`canonforms.kernels.surf3d`)
    unit length).  No orientation is assigned: the framework pose-normalises
    the shape first (:class:`~canonforms.retrieval.spatial_pyramid.SpatialPyramid3D`).
 
-Backends: on ``"cuda[:i]"`` every step after the pose runs as Warp kernels on
-the device (the grid never leaves it); on ``"opencl[:i]"`` the voxeliser and
-the responses run in OpenCL, the rest in numpy; on ``"cpu"`` the voxeliser is
-the Warp kernel and the rest is vectorised numpy (faster than Warp's one-thread
-CPU launches), which evaluates responses only at lattice points whose largest
-filter overlaps the surface (elsewhere every box sum, hence the determinant,
-is zero).  The numpy functions here are also the references the kernels are
-tested against.
+Backends: on Warp devices (``"cpu"``, ``"cuda[:i]"``) every step after the
+pose runs as Warp kernels (:mod:`canonforms.kernels.surf3d`; on CUDA the grid
+never leaves the device); on ``"opencl[:i]"`` the voxeliser and the responses
+run in OpenCL and the rest in numpy.  ``host=True`` runs the numpy twins after
+the voxeliser: vectorised references (the tests compare every kernel with
+them) that evaluate responses only at lattice points whose filter overlaps the
+surface (elsewhere every box sum, hence the determinant, is zero); on this
+project's CPU they are slower than Warp's compiled CPU kernels, so they are
+not the default there.
 """
 
 from __future__ import annotations
@@ -219,8 +220,8 @@ def hessian_responses(I, *, sizes, step: int, sparse: bool = True) -> np.ndarray
     sizes : sequence of int
     step : int
     sparse : bool
-        Evaluate only lattice points whose largest filter box holds area
-        (the others are zero up to ``1e-9 / L^3``).
+        Evaluate only lattice points whose filter cube (side ``L``) holds
+        area (the others are zero up to ``1e-9 / L^3``), as the kernel does.
 
     Returns
     -------
@@ -431,7 +432,15 @@ def surf3d_features(V, F, *, params: Surf3DParams = Surf3DParams(), device=None,
     if dev.is_warp and not host:
         grid, Q = voxelize_area_warp(V, F, resolution=res, density=params.density, device=dev)
         t1 = time.perf_counter()
-        I, _ = K.integral_volume(grid, device=dev, scale=1.0 / (Q * h * h))
+        if dev.is_cpu:
+            # numpy's cumsum beats Warp's one-thread CPU launch; the CPU array is shared, not copied
+            import warp as wp
+
+            A = grid.numpy().reshape(res, res, res).astype(np.float64)
+            A *= 1.0 / (Q * h * h)
+            I = wp.array(integral_volume(A).ravel(), dtype=wp.float64, device="cpu")
+        else:
+            I, _ = K.integral_volume(grid, device=dev, scale=1.0 / (Q * h * h))
     else:
         A = voxelize_area(V, F, resolution=res, density=params.density, device=dev)
         t1 = time.perf_counter()
