@@ -242,6 +242,14 @@ def run_retrieval(ds, methods, forms, frameworks, args, out, log):
                                   "timings": getattr(fw, "timings_", None)}
             log(f"{flabel:7s} {m:22s} NN {scores.nn:.2f} FT {scores.ft:.2f} ST {scores.st:.2f}"
                 f" E {scores.e:.2f} DCG {scores.dcg:.2f}  ({secs:.1f} s)")
+            Ds = getattr(fw, "distance_matrices_", None)
+            if Ds is not None and len(Ds) > 1:  # n_codebooks > 1: the spread over codebook seeds
+                per = [evaluate(Dc, labels) for Dc in Ds]
+                spread = {k: (float(np.mean([getattr(p, k) for p in per])), float(np.std([getattr(p, k) for p in per])))
+                          for k in ("nn", "ft", "st", "e", "dcg")}
+                results[(fkey, m)]["codebook_spread"] = spread
+                log(f"{'':7s} {'':22s} over {len(Ds)} codebooks: " + " ".join(
+                    f"{k.upper()} {mu:.2f}+-{sd:.2f}" for k, (mu, sd) in spread.items()))
     return results
 
 
@@ -342,7 +350,8 @@ def write_reports(out, ds, methods, seconds, records, results, frameworks, meta)
     js = {
         "meta": meta,
         "retrieval": {f"{k[0]}/{k[1]}": {"scores": v["scores"].as_dict(), "seconds": v["seconds"],
-                                         "n": v["n"], "timings": v["timings"]}
+                                         "n": v["n"], "timings": v["timings"],
+                                         "codebook_spread": v.get("codebook_spread")}
                       for k, v in results.items()},
         "seconds_per_model": {m: seconds[m] for m in methods},
         "failures": [{"mesh": ds.meshes[r[0]].name, "method": r[1], "error": r[4]} for r in failures]

@@ -11,10 +11,12 @@ from canonforms.kernels import resolve_device
 from canonforms.kernels.histmatch import intersection_matrix, intersection_matrix_host
 from canonforms.retrieval import SpatialPyramid3D
 from canonforms.retrieval.spatial_pyramid import pyramid_weights
+from conftest import BACKENDS
 from test_cmbof import _bumpy
 
-#: small settings (64^3 grid, two octaves); the defaults (256^3, three) run in the bench
-KW = dict(resolution=64, base_step=1, n_words=8, levels=2, progress=False)
+#: small settings (64^3 grid, three octaves); the defaults (256^3) run in the bench.  The
+#: framework tests run on the first backend (the GPU box's Warp has no CPU compiler).
+KW = dict(resolution=64, base_step=1, n_words=8, levels=2, progress=False, device=BACKENDS[0])
 
 
 def _random_csr(rng, n, nbins, max_count=5):
@@ -148,7 +150,7 @@ def test_bad_input(shapes):
         SpatialPyramid3D(levels=9)
     with pytest.raises(ValueError, match="pose"):
         SpatialPyramid3D(pose="svd")
-    sp = SpatialPyramid3D(progress=False)
+    sp = SpatialPyramid3D(progress=False, device=BACKENDS[0])
     with pytest.raises(ValueError, match="single Mesh"):
         sp.fit(shapes[0])
     with pytest.raises(ValueError, match="empty"):

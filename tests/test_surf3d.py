@@ -154,7 +154,7 @@ def test_translation_invariance(device):
     V, F = icosphere(2)
     V = V * np.array([0.35, 0.25, 0.2]) + np.array([-0.2, -0.15, -0.1])
     V[:, 0] += 0.1 * np.sin(6 * V[:, 1])  # break the symmetry
-    A = voxelize_area(V, F, resolution=64) / (2 / 64) ** 2
+    A = voxelize_area(V, F, resolution=64, device=device) / (2 / 64) ** 2
     B = np.zeros_like(A)
     B[8:, 8:, 8:] = A[:-8, :-8, :-8]
     assert abs(B.sum() - A.sum()) < 1e-9 * A.sum()
