@@ -146,7 +146,9 @@ def integral_volume(A) -> np.ndarray:
     if A.ndim != 3:
         raise ValueError(f"A must be 3-D, got shape {A.shape}")
     I = np.zeros(tuple(s + 1 for s in A.shape), np.float64)
-    I[1:, 1:, 1:] = A.cumsum(0).cumsum(1).cumsum(2)
+    I[1:, 1:, 1:] = A
+    for axis in range(3):  # in place: no (N+1)^3 temporaries
+        np.cumsum(I, axis=axis, out=I)
     return I
 
 
@@ -436,9 +438,12 @@ def surf3d_features(V, F, *, params: Surf3DParams = Surf3DParams(), device=None,
             # numpy's cumsum beats Warp's one-thread CPU launch; the CPU array is shared, not copied
             import warp as wp
 
-            A = grid.numpy().reshape(res, res, res).astype(np.float64)
-            A *= 1.0 / (Q * h * h)
-            I = wp.array(integral_volume(A).ravel(), dtype=wp.float64, device="cpu")
+            Ih = np.zeros((res + 1,) * 3, np.float64)
+            Ih[1:, 1:, 1:] = grid.numpy().reshape(res, res, res)
+            Ih *= 1.0 / (Q * h * h)
+            for axis in range(3):
+                np.cumsum(Ih, axis=axis, out=Ih)
+            I = wp.array(Ih.ravel(), dtype=wp.float64, device="cpu")
         else:
             I, _ = K.integral_volume(grid, device=dev, scale=1.0 / (Q * h * h))
     else:
