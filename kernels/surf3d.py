@@ -565,8 +565,11 @@ def nms_refine(R, *, threshold: float, max_keypoints: int = 1 << 16, device=None
     k = int(count.numpy()[0])
     if k > cap:
         raise ValueError(f"{k} maxima exceed max_keypoints={cap}: raise the threshold")
-    P = out.numpy()[:k].astype(np.float64).reshape(k, 4)
-    r = resp.numpy()[:k].astype(np.float64)
+    if k == 0:
+        return np.zeros((0, 4)), np.zeros(0)
+    # copy back the k slots only, not the whole capacity
+    P = out[:k].numpy().astype(np.float64).reshape(k, 4)
+    r = resp[:k].numpy().astype(np.float64)
     order = np.lexsort((P[:, 3], P[:, 2], P[:, 1], P[:, 0]))
     return P[order], r[order]
 
