@@ -229,7 +229,7 @@ def run_retrieval(ds, methods, forms, frameworks, args, out, log):
                 continue
             t0 = time.perf_counter()
             try:
-                fw = cls(device=args.device, progress=args.progress)
+                fw = cls(device=args.device, progress=args.progress, **args.fw_options.get(fkey, {}))
                 D = fw.distance_matrix([forms[m][i] for i in ok])
             except Exception as exc:
                 log(f"FAILED {flabel} on {m}: {type(exc).__name__}: {exc}")
@@ -242,6 +242,14 @@ def run_retrieval(ds, methods, forms, frameworks, args, out, log):
                                   "timings": getattr(fw, "timings_", None)}
             log(f"{flabel:7s} {m:22s} NN {scores.nn:.2f} FT {scores.ft:.2f} ST {scores.st:.2f}"
                 f" E {scores.e:.2f} DCG {scores.dcg:.2f}  ({secs:.1f} s)")
+            Ds = getattr(fw, "distance_matrices_", None)
+            if Ds is not None and len(Ds) > 1:  # n_codebooks > 1: the spread over codebook seeds
+                per = [evaluate(Dc, labels) for Dc in Ds]
+                spread = {k: (float(np.mean([getattr(p, k) for p in per])), float(np.std([getattr(p, k) for p in per])))
+                          for k in ("nn", "ft", "st", "e", "dcg")}
+                results[(fkey, m)]["codebook_spread"] = spread
+                log(f"{'':7s} {'':22s} over {len(Ds)} codebooks: " + " ".join(
+                    f"{k.upper()} {mu:.2f}+-{sd:.2f}" for k, (mu, sd) in spread.items()))
     return results
 
 
@@ -342,7 +350,8 @@ def write_reports(out, ds, methods, seconds, records, results, frameworks, meta)
     js = {
         "meta": meta,
         "retrieval": {f"{k[0]}/{k[1]}": {"scores": v["scores"].as_dict(), "seconds": v["seconds"],
-                                         "n": v["n"], "timings": v["timings"]}
+                                         "n": v["n"], "timings": v["timings"],
+                                         "codebook_spread": v.get("codebook_spread")}
                       for k, v in results.items()},
         "seconds_per_model": {m: seconds[m] for m in methods},
         "failures": [{"mesh": ds.meshes[r[0]].name, "method": r[1], "error": r[4]} for r in failures]
@@ -374,6 +383,8 @@ def parse_args(argv=None):
                    " folders: simplify larger meshes to this many (the paper used 2,000)")
     p.add_argument("--methods", default="all", help="comma-separated registry keys, or 'all'")
     p.add_argument("--frameworks", default="all", help="comma-separated: cmbof,3dsp, or 'all' (available)")
+    p.add_argument("--fw-options", type=json.loads, default={},
+                   help='JSON keywords per framework, e.g. \'{"3dsp": {"resolution": 128}, "cmbof": {"n_words": 500}}\'')
     p.add_argument("--out", default=str(ROOT / "out" / "bench"), help="output folder")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="local worker processes")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (fan out over a cluster)")
