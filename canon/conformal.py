@@ -50,11 +50,10 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import connected_components as _graph_components
 
-from .mesh import as_mesh_arrays
+from .mesh import as_mesh_arrays, unique_edges
 from .operators import cotan_laplacian, vertex_areas
 
 __all__ = [
-    "mesh_edges",
     "spd_factor",
     "boundary_vertices",
     "angle_defect",
@@ -78,22 +77,6 @@ def spd_factor(A: sp.spmatrix):
     """
     return sla.splu(sp.csc_matrix(A), permc_spec="COLAMD", diag_pivot_thresh=0.0,
                     options={"SymmetricMode": True})
-
-
-def mesh_edges(F: np.ndarray, n: int | None = None) -> np.ndarray:
-    """``(e, 2)`` sorted unique vertex pairs of the triangles ``F`` (no self-loops).
-
-    The same set and order as :func:`canonforms.canon.quality.unique_edges`
-    (lexicographic), through 1-D integer keys (``i * n + j``): a 1-D sort
-    instead of a row-wise one.
-    """
-    F = np.asarray(F, dtype=np.int64)
-    n = int(F.max()) + 1 if n is None else int(n)
-    a = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
-    b = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    key = np.unique((lo * n + hi)[lo != hi])
-    return np.c_[key // n, key % n]
 
 
 def _faces_of(V, F):
@@ -150,7 +133,7 @@ def angle_defect(V, F) -> np.ndarray:
 
 
 def _components(F: np.ndarray, n: int) -> tuple[int, np.ndarray]:
-    E = mesh_edges(F, n)
+    E = unique_edges(F)
     A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
     return _graph_components(A, directed=False)
 
@@ -233,7 +216,7 @@ def ring_adjacency(F, n: int, rings: int = 2) -> sp.csr_matrix:
     """Boolean ``(n, n)`` CSR: ``j`` within ``rings`` edges of ``i`` (``i`` itself excluded)."""
     if rings < 1:
         raise ValueError(f"rings must be >= 1, got {rings}")
-    E = mesh_edges(F, n)
+    E = unique_edges(F)
     A1 = sp.coo_matrix((np.ones(2 * len(E), dtype=np.int32), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
                        shape=(n, n)).tocsr()
     R = A1 + sp.identity(n, dtype=np.int32, format="csr")

@@ -10,7 +10,6 @@ from canonforms.canon.conformal import (
     boundary_vertices,
     conformal_factor,
     local_maxima,
-    mesh_edges,
     normalise_factor,
 )
 from canonforms.canon.meshops import icosphere
@@ -128,9 +127,12 @@ def test_normalise_factor():
         normalise_factor([])
 
 
-def test_mesh_edges_match_unique_edges():
+def test_unique_edges_match_a_row_unique():
     V, F = star(2)
-    np.testing.assert_array_equal(mesh_edges(F, len(V)), unique_edges(F))
+    F = np.vstack([F, [[0, 0, 1]]])  # a face with a repeated index adds no self edge
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    ref = np.unique(E[E[:, 0] != E[:, 1]], axis=0)
+    np.testing.assert_array_equal(unique_edges(F), ref)
 
 
 def test_bad_input():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from canonforms.canon.conformal import mesh_edges
+from canonforms.canon.mesh import unique_edges
 from canonforms.canon.meshops import icosphere
 from canonforms.canon.sparse_mds import LaplacianSolver, sparse_guttman_step, sparse_smacof, weight_laplacian
 from canonforms.kernels import resolve_device
@@ -19,7 +19,7 @@ def problem(rng, *, two_parts=False, zero_weights=True):
         V = np.r_[V, V * 0.7 + 3.0]
         F = np.r_[F, F + len(V) // 2]
     n = len(V)
-    E = mesh_edges(F, n)
+    E = unique_edges(F)
     edge_set = {tuple(e) for e in E.tolist()}
     cand = rng.choice(n // 2 if two_parts else n, 12, replace=False)  # features on the first part only
     a, b = np.triu_indices(len(cand), 1)
@@ -126,7 +126,7 @@ def test_device_cg_majorises(device, rng):
 
 def test_exact_configuration_is_a_fixed_point(device, rng):
     V, F = icosphere(2)
-    E = mesh_edges(F, len(V))
+    E = unique_edges(F)
     delta = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     res = sparse_smacof(E, delta, np.ones(len(E)), V, max_iter=5, device=device)
     assert res.history[0] < 1e-9

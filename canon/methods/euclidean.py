@@ -52,8 +52,8 @@ import time
 import numpy as np
 
 from ...kernels.sparse_smacof import SPARSE_SMACOF_DEFAULT
-from ..conformal import angle_defect, conformal_factor, local_maxima, mesh_edges, normalise_factor
-from ..mesh import Mesh
+from ..conformal import angle_defect, conformal_factor, local_maxima, normalise_factor
+from ..mesh import Mesh, unique_edges
 from ..meshops import connected_components
 from ..registry import register
 from ..sparse_mds import SOLVERS, sparse_smacof
@@ -119,7 +119,7 @@ def euclidean_pairs(V, F, features, phi_normalised, *, beta: float, normalised: 
     pairs : (p, 2) int64, delta : (p,) float64, weights : (p,) float64
         Edges first, then the feature pairs ``a < b`` (in feature order).
     """
-    E = mesh_edges(F, len(V))
+    E = unique_edges(F)
     le = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     floor = _EDGE_CLAMP * max(float(le.mean()) if len(le) else 0.0, np.finfo(float).tiny)
     we = beta / np.maximum(le, floor) ** 2
