@@ -2,6 +2,7 @@
 """The canonical-forms benchmark (Pickup et al. 2018) on one data set.
 
     python bench/run.py --device cpu                 # built-in synthetic data set
+    python bench/run.py --device cpu --dataset synthetic_humans   # shared poses: also Table 6
     python bench/run.py --dataset /data/SHREC15 --layout shrec15 --methods ls_mds,gps
 
 Pipeline: data set -> every registered method on every mesh (cached, resumable,
@@ -13,6 +14,9 @@ Writes under ``--out`` (default ``out/bench``):
 * ``results.md``   the paper-style tables (NN FT ST E DCG per method and framework),
                    the timing table (seconds per model per method) and failures
 * ``retrieval.csv``, ``timings.csv``, ``results.json`` (full precision)
+* ``poses.csv`` and ``pose_confusion.csv`` when the data set's pose labels are
+  shared across classes (``synthetic_humans``, FAUST): each model's pose, and
+  the paper's Table 6 (fraction of wrong nearest neighbours in the query's pose)
 * ``pr_<framework>.png`` precision-recall curves, ``gallery.png`` canonical forms
   (like the paper's Fig. 6)
 * ``distances/<framework>_<method>.psb`` PSB binary matrices (psbTable-compatible)
@@ -215,7 +219,7 @@ def available_frameworks():
 
 
 def run_retrieval(ds, methods, forms, frameworks, args, out, log):
-    from canonforms.retrieval import evaluate, write_psb_matrix
+    from canonforms.retrieval import evaluate, pose_confusion, write_psb_matrix
 
     results = {}
     (out / "distances").mkdir(parents=True, exist_ok=True)
@@ -240,9 +244,42 @@ def run_retrieval(ds, methods, forms, frameworks, args, out, log):
             write_psb_matrix(out / "distances" / f"{fkey}_{m}.psb", D)
             results[(fkey, m)] = {"scores": scores, "seconds": secs, "n": len(ok),
                                   "timings": getattr(fw, "timings_", None)}
+            if has_shared_poses(ds):
+                results[(fkey, m)]["pose_confusion"] = pose_confusion(D, labels, np.asarray(ds.poses)[ok])
             log(f"{flabel:7s} {m:22s} NN {scores.nn:.2f} FT {scores.ft:.2f} ST {scores.st:.2f}"
                 f" E {scores.e:.2f} DCG {scores.dcg:.2f}  ({secs:.1f} s)")
     return results
+
+
+def has_shared_poses(ds) -> bool:
+    """Whether pose labels mean the same articulation across classes (the paper's Table 6 applies)."""
+    return ds.poses is not None and bool(ds.info.get("shared_poses") or ds.info.get("layout") == "faust")
+
+
+def write_pose_tables(out, ds, methods, results, frameworks):
+    """``poses.csv`` (model, class, pose) and ``pose_confusion.csv``; the Markdown lines of Table 6."""
+    from canonforms.canon import METHODS
+
+    with open(out / "poses.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["model", "class", "pose"])
+        for m, c, p in zip(ds.meshes, ds.labels, ds.poses):
+            w.writerow([m.name, c, int(p)])
+    lines = ["## Wrong nearest neighbours in the query's pose (the paper's Table 6)", "",
+             "| Framework | Method | same pose / wrong NN | fraction | chance |", "| --- | --- | --- | --- | --- |"]
+    with open(out / "pose_confusion.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["framework", "method", "n_wrong", "n_same_pose", "fraction", "chance"])
+        for fkey, (flabel, _) in frameworks.items():
+            for m in methods:
+                pc = results.get((fkey, m), {}).get("pose_confusion")
+                if pc is None:
+                    continue
+                frac = "-" if pc.n_wrong == 0 else f"{pc.fraction:.2f}"
+                lines.append(f"| {flabel} | {METHODS[m].label} | {pc.n_same_pose} / {pc.n_wrong} | {frac} |"
+                             f" {pc.chance:.2f} |")
+                w.writerow([fkey, m, pc.n_wrong, pc.n_same_pose, pc.fraction, pc.chance])
+    return lines + [""]
 
 
 def gallery(ds, methods, forms, path, per_class=1, max_cols=8, device="cpu"):
@@ -329,6 +366,8 @@ def write_reports(out, ds, methods, seconds, records, results, frameworks, meta)
             else:
                 lines.append(f"| {METHODS[m].label} | - | - | - | 0 |")
     lines.append("")
+    if has_shared_poses(ds):
+        lines += write_pose_tables(out, ds, methods, results, frameworks)
     lines += ["## Failures", ""]
     if failures or ds.failures:
         for path, why in ds.failures:
@@ -342,8 +381,12 @@ def write_reports(out, ds, methods, seconds, records, results, frameworks, meta)
     js = {
         "meta": meta,
         "retrieval": {f"{k[0]}/{k[1]}": {"scores": v["scores"].as_dict(), "seconds": v["seconds"],
-                                         "n": v["n"], "timings": v["timings"]}
+                                         "n": v["n"], "timings": v["timings"],
+                                         **({"pose_confusion": v["pose_confusion"].as_dict()}
+                                            if "pose_confusion" in v else {})}
                       for k, v in results.items()},
+        "models": [{"name": m.name, "class": str(c), "pose": None if ds.poses is None else int(ds.poses[i])}
+                   for i, (m, c) in enumerate(zip(ds.meshes, ds.labels))],
         "seconds_per_model": {m: seconds[m] for m in methods},
         "failures": [{"mesh": ds.meshes[r[0]].name, "method": r[1], "error": r[4]} for r in failures]
                     + [{"file": p, "error": why} for p, why in ds.failures],
@@ -365,9 +408,10 @@ def _json_default(o):
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--device", default="cpu", help="cpu | cuda[:i] | opencl[:i] (default cpu)")
-    p.add_argument("--dataset", default="synthetic", help="'synthetic' or a folder of meshes")
+    p.add_argument("--dataset", default="synthetic",
+                   help="'synthetic' (default), 'synthetic_humans' or a folder of meshes")
     p.add_argument("--layout", default=None, help="folder layout: psb | tosca | shrec07/11/14/15 | faust")
-    p.add_argument("--variant", default=None, help="synthetic variant: noise | topo_noise")
+    p.add_argument("--variant", default=None, help="synthetic sets' variant: noise | topo_noise")
     p.add_argument("--size", default=None,
                    help="synthetic size: small | medium | large, or JSON like '{\"n_classes\": 4}'")
     p.add_argument("--n-vertices", type=int, default=None, help="synthetic: vertices a model;"

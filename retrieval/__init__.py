@@ -1,10 +1,10 @@
 """canonforms.retrieval: pose normalisation, CM-BOF, 3D spatial pyramids, PSB metrics, data sets."""
 
-from .metrics import evaluate, RetrievalScores
+from .metrics import evaluate, RetrievalScores, pose_confusion, PoseConfusion
 from .psb import read_cla, write_cla, read_psb_matrix, write_psb_matrix
 
 __all__: list[str] = []
-__all__ += ["evaluate", "RetrievalScores", "read_cla", "write_cla", "read_psb_matrix", "write_psb_matrix"]
+__all__ += ["evaluate", "RetrievalScores", "pose_confusion", "PoseConfusion", "read_cla", "write_cla", "read_psb_matrix", "write_psb_matrix"]
 
 from .cmbof import CMBOF
 __all__ += ["CMBOF"]

@@ -4,7 +4,7 @@ A :class:`Dataset` is a list of :class:`~canonforms.canon.Mesh` with one class
 label per mesh (optionally subject and pose tags) and the list of files that
 did not load, each with the reason: a loader never drops a file silently.
 
-``load_dataset("synthetic")`` (the default, no download) or
+``load_dataset("synthetic")`` (the default, no download), ``load_dataset("synthetic_humans")`` or
 ``load_dataset("/path/to/folder", layout=...)`` for
 
 ===========  ==========================================================
@@ -41,6 +41,8 @@ __all__ = [
     "Dataset",
     "load_dataset",
     "load_synthetic",
+    "load_synthetic_humans",
+    "BUILTIN",
     "load_psb_folder",
     "load_tosca",
     "load_faust",
@@ -508,31 +510,42 @@ def load_shrec(folder, year: int, *, cla_path=None, progress: bool = True,
     return _by_cla(folder, cla, label, cand, progress, n_vertices, info)
 
 
-def load_synthetic(*, variant: str | None = None, size=None, seed: int = 0, n_vertices: int | None = None,
-                   progress: bool = True, cache: bool = True, cache_dir=None) -> Dataset:
-    """The built-in generator's data set (see :mod:`canonforms.retrieval.synthetic`).
-
-    ``size``: None or ``"small"`` (10 classes x 2 subjects x 3 poses, 2,000
-    vertices), ``"medium"``, ``"large"`` (:data:`synthetic.SIZES`), or a dict
-    of :func:`synthetic.generate` parameters (``n_classes``, ``n_subjects``,
-    ``n_poses``, ``n_vertices``, ``classes``, ``remesh``, ``pose_strength``) over the small
-    defaults.  ``n_vertices`` overrides the size's vertex count.
-    """
-    params = dict(_synthetic.SIZES["small"])
+def _size_params(size, sizes: dict, allowed: set, what: str) -> dict:
+    params = dict(sizes["small"])
     if size is None:
         pass
     elif isinstance(size, str):
-        if size not in _synthetic.SIZES:
-            raise ValueError(f"size must be one of {sorted(_synthetic.SIZES)} or a dict, got {size!r}")
-        params.update(_synthetic.SIZES[size])
+        if size not in sizes:
+            raise ValueError(f"size must be one of {sorted(sizes)} or a dict, got {size!r}")
+        params.update(sizes[size])
     elif isinstance(size, dict):
-        allowed = {"n_classes", "n_subjects", "n_poses", "n_vertices", "classes", "remesh", "pose_strength"}
         bad = set(size) - allowed
         if bad:
-            raise ValueError(f"unknown synthetic size parameter(s) {sorted(bad)}; allowed: {sorted(allowed)}")
+            raise ValueError(f"unknown {what} size parameter(s) {sorted(bad)}; allowed: {sorted(allowed)}")
         params.update(size)
     else:
         raise ValueError(f"size must be None, a name or a dict, got {type(size).__name__}")
+    return params
+
+
+def load_synthetic(*, variant: str | None = None, size=None, seed: int = 0, n_vertices: int | None = None,
+                   progress: bool = True, cache: bool = True, cache_dir=None) -> Dataset:
+    """The built-in ``synthetic`` set (see :mod:`canonforms.retrieval.synthetic`): non-rigid classes.
+
+    ``size``: None or ``"small"`` (17 classes x 2 subjects x 2 poses = 68
+    models of 2,000 vertices), ``"medium"``, ``"large"``
+    (:data:`synthetic.SIZES`), or a dict of :func:`synthetic.generate`
+    parameters (``n_classes``, ``n_subjects``, ``n_poses``, ``n_vertices``,
+    ``classes``, ``remesh``, ``pose_strength``) over the small defaults.
+    ``remesh`` is on unless the dict turns it off (shared connectivity within
+    each body plan, for correspondence tests).  ``n_vertices`` overrides the
+    size's vertex count.  Subjects are ``"<class>_s<k>"``; poses are the
+    pose index within the subject (drawn per model: equal indices do not
+    mean equal poses here, unlike ``synthetic_humans``).
+    """
+    params = _size_params(size, _synthetic.SIZES,
+                          {"n_classes", "n_subjects", "n_poses", "n_vertices", "classes", "remesh", "pose_strength"},
+                          "synthetic")
     if n_vertices is not None:
         params["n_vertices"] = n_vertices
     meshes = _synthetic.generate(**params, seed=seed, variant=variant, cache=cache, cache_dir=cache_dir,
@@ -542,8 +555,39 @@ def load_synthetic(*, variant: str | None = None, size=None, seed: int = 0, n_ve
     poses = [m.metadata["pose"] for m in meshes]
     name = "synthetic" + (f"_{variant}" if variant else "")
     info = {"layout": "synthetic", "generator_version": _synthetic.GENERATOR_VERSION, "seed": seed,
-            "variant": variant, **params}
+            "variant": variant, "remesh": True, **params, "shared_poses": False}
     return Dataset(name, meshes, labels, subjects, poses, [], info)
+
+
+def load_synthetic_humans(*, variant: str | None = None, size=None, seed: int = 0, n_vertices: int | None = None,
+                          progress: bool = True, cache: bool = True, cache_dir=None) -> Dataset:
+    """The built-in ``synthetic_humans`` set: a class a subject, every subject in the same poses.
+
+    SHREC'14-style (see :func:`synthetic.generate_humans`).  ``size``: None or
+    ``"small"`` (10 subjects x 10 poses = 100 models of 2,000 vertices),
+    ``"medium"``, ``"large"`` (:data:`synthetic.HUMAN_SIZES`), or a dict of
+    ``n_subjects``, ``n_poses``, ``n_vertices``, ``remesh``, ``pose_strength``.
+    Labels and subjects are ``"human_00"`` ...; ``poses`` are shared pose
+    labels: pose ``p`` is the same articulation on every subject (what the
+    paper's Table 6 needs, :func:`canonforms.retrieval.metrics.pose_confusion`).
+    """
+    params = _size_params(size, _synthetic.HUMAN_SIZES,
+                          {"n_subjects", "n_poses", "n_vertices", "remesh", "pose_strength"}, "synthetic_humans")
+    if n_vertices is not None:
+        params["n_vertices"] = n_vertices
+    meshes = _synthetic.generate_humans(**params, seed=seed, variant=variant, cache=cache, cache_dir=cache_dir,
+                                        progress=progress)
+    labels = [m.metadata["human"] for m in meshes]
+    poses = [m.metadata["pose"] for m in meshes]
+    name = "synthetic_humans" + (f"_{variant}" if variant else "")
+    info = {"layout": "synthetic_humans", "generator_version": _synthetic.GENERATOR_VERSION, "seed": seed,
+            "variant": variant, "remesh": True, **params, "shared_poses": True,
+            "bodies": [m.metadata["class"] for m in meshes[:: params["n_poses"]]]}
+    return Dataset(name, meshes, labels, labels, poses, [], info)
+
+
+#: the built-in (generated) data sets ``load_dataset`` knows by name
+BUILTIN = {"synthetic": load_synthetic, "synthetic_humans": load_synthetic_humans}
 
 
 def _detect_layout(folder: Path) -> str:
@@ -574,14 +618,14 @@ def load_dataset(name_or_path="synthetic", *, variant: str | None = None, size=N
     Parameters
     ----------
     name_or_path : str or os.PathLike
-        ``"synthetic"`` (default; no download) or a folder.
+        ``"synthetic"`` (default; no download), ``"synthetic_humans"`` or a folder.
     variant : str, optional
-        Synthetic: ``None``, ``"noise"`` or ``"topo_noise"``.  TOSCA: the
+        Synthetic sets: ``None``, ``"noise"`` or ``"topo_noise"``.  TOSCA: the
         file-name tag to load (see :func:`load_tosca`).
     size : None, "small", "medium", "large" or dict
-        Synthetic only (see :func:`load_synthetic`).
+        Synthetic sets only (see :func:`load_synthetic`, :func:`load_synthetic_humans`).
     seed : int
-        Synthetic only.
+        Synthetic sets only.
     layout : str, optional
         One of :data:`LAYOUTS`; detected from the folder's contents if omitted
         (a ``.cla`` means PSB, or SHREC'15 for ``T<id>`` names; ``tr_reg_NNN``
@@ -606,19 +650,19 @@ def load_dataset(name_or_path="synthetic", *, variant: str | None = None, size=N
     ValueError
         Unknown layout/size/variant, or a folder whose layout cannot be detected.
     """
-    if isinstance(name_or_path, str) and name_or_path == "synthetic":
-        if layout not in (None, "synthetic"):
-            raise ValueError(f"layout={layout!r} does not apply to the synthetic data set")
-        return load_synthetic(variant=variant, size=size, seed=seed, n_vertices=n_vertices,
-                              progress=progress, cache=cache)
+    if isinstance(name_or_path, str) and name_or_path in BUILTIN:
+        if layout not in (None, name_or_path):
+            raise ValueError(f"layout={layout!r} does not apply to the {name_or_path} data set")
+        return BUILTIN[name_or_path](variant=variant, size=size, seed=seed, n_vertices=n_vertices,
+                                     progress=progress, cache=cache)
     folder = Path(os.fspath(name_or_path))
     if not folder.exists():
         raise FileNotFoundError(
-            f"data set {str(name_or_path)!r} not found: not 'synthetic' and no such folder"
+            f"data set {str(name_or_path)!r} not found: not one of {sorted(BUILTIN)} and no such folder"
         )
     folder = _as_folder(folder)
     if size is not None:
-        raise ValueError("size= applies to the synthetic data set only")
+        raise ValueError("size= applies to the synthetic data sets only")
     if layout is None:
         layout = _detect_layout(folder)
     if layout not in LAYOUTS:

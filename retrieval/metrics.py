@@ -44,7 +44,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["RetrievalScores", "evaluate", "precision_recall_plot", "METRIC_NAMES"]
+__all__ = ["RetrievalScores", "evaluate", "precision_recall_plot", "METRIC_NAMES", "PoseConfusion", "pose_confusion"]
 
 #: the scalar measures, in the paper's column order
 METRIC_NAMES = ("nn", "ft", "st", "e", "dcg")
@@ -252,6 +252,102 @@ def evaluate(D, labels: Sequence, *, pr_levels: int = 20) -> RetrievalScores:
         n_models=int(N),
         n_queries=int(valid.sum()),
         n_skipped=int((~valid).sum()),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class PoseConfusion:
+    """How often a wrong nearest neighbour shares the query's pose (Pickup et al. 2018, Table 6).
+
+    Attributes
+    ----------
+    fraction : float
+        ``n_same_pose / n_wrong``; NaN when no nearest neighbour is wrong.
+    n_wrong : int
+        Queries whose nearest neighbour is of another class.
+    n_same_pose : int
+        Of those, the ones whose nearest neighbour has the query's pose.
+    chance : float
+        The fraction expected if each wrong neighbour were a uniformly random
+        model of another class: the mean over queries of the share of
+        other-class models in the query's pose.
+    n_queries : int
+    per_query : (N,) float64
+        1 (wrong neighbour in the query's pose), 0 (wrong neighbour in
+        another pose), NaN (right neighbour).
+    """
+
+    fraction: float
+    n_wrong: int
+    n_same_pose: int
+    chance: float
+    n_queries: int
+    per_query: np.ndarray
+
+    def as_dict(self) -> dict:
+        """JSON-serialisable (NaN becomes ``None``)."""
+        return {"fraction": _json_float(self.fraction), "n_wrong": self.n_wrong, "n_same_pose": self.n_same_pose,
+                "chance": _json_float(self.chance), "n_queries": self.n_queries,
+                "per_query": [_json_float(x) for x in self.per_query]}
+
+
+def pose_confusion(D, labels: Sequence, poses: Sequence) -> PoseConfusion:
+    """The fraction of wrong nearest neighbours that share the query's pose (the paper's Table 6).
+
+    On data sets where every subject (class) is shown in the same poses
+    (SHREC'14, ``synthetic_humans``), a retrieval that sees pose more than
+    body shape returns another subject in the query's pose: a fraction near
+    1 means the descriptor is dominated by pose, one near :attr:`PoseConfusion.chance`
+    that the wrong answers are unrelated to pose.
+
+    Parameters
+    ----------
+    D : (N, N) array_like of float
+        As in :func:`evaluate` (the diagonal is ignored; ties go to the
+        lower index, as there).
+    labels : sequence of length N
+        Class of each model.
+    poses : sequence of length N
+        Pose label of each model (any hashable values); models in the same
+        pose share the label across classes.
+
+    Returns
+    -------
+    PoseConfusion
+
+    Raises
+    ------
+    ValueError
+        As :func:`evaluate` for ``D`` and ``labels``; ``len(poses) != N``.
+    """
+    D, codes, _ = _check(D, labels)
+    N = D.shape[0]
+    pl = list(poses)
+    if len(pl) != N:
+        raise ValueError(f"poses has {len(pl)} entries for a {N}x{N} matrix")
+    seen: dict = {}
+    pcodes = np.array([seen.setdefault(p.item() if isinstance(p, np.generic) else p, len(seen)) for p in pl],
+                      dtype=np.int64)
+    Dq = D.astype(np.float64)
+    np.fill_diagonal(Dq, np.inf)
+    # argmin returns the first minimum: ties go to the lowest index, as evaluate's stable sort does
+    # (a query whose row is all +inf gets index 0, or 1 for query 0: the same rule)
+    nn = np.argmin(Dq, axis=1)
+    nn = np.where(nn == np.arange(N), (np.arange(N) + 1) % N, nn)
+    wrong = codes[nn] != codes
+    same = pcodes[nn] == pcodes
+    per_query = np.where(wrong, same.astype(np.float64), np.nan)
+    n_wrong = int(wrong.sum())
+    n_same = int((wrong & same).sum())
+    other = codes[None, :] != codes[:, None]  # (N, N) models of another class
+    share = (other & (pcodes[None, :] == pcodes[:, None])).sum(1) / np.maximum(other.sum(1), 1)
+    return PoseConfusion(
+        fraction=n_same / n_wrong if n_wrong else float("nan"),
+        n_wrong=n_wrong,
+        n_same_pose=n_same,
+        chance=float(share.mean()),
+        n_queries=N,
+        per_query=per_query,
     )
 
 

@@ -82,11 +82,29 @@ def synth(tmp_path_factory):
 
 def test_load_synthetic_tags(synth):
     assert synth.name == "synthetic" and len(synth) == 8 and not synth.failures
-    assert synth.classes == ["humanoid", "quadruped"]
-    assert synth.subjects.tolist()[:4] == ["humanoid_s0", "humanoid_s0", "humanoid_s1", "humanoid_s1"]
+    assert synth.classes == ["cat", "dog"]
+    assert synth.subjects.tolist()[:4] == ["cat_s0", "cat_s0", "cat_s1", "cat_s1"]
     assert synth.poses.tolist() == [0, 1, 0, 1] * 2
     assert all(m.n_vertices == 300 for m in synth)
     assert synth.info["n_vertices"] == 300 and synth.info["layout"] == "synthetic"
+    # re-meshed by default: no two models share connectivity
+    assert synth.info["remesh"] is True and not synth.info["shared_poses"]
+    assert len({m.metadata["connectivity"] for m in synth}) == len(synth)
+
+
+def test_load_synthetic_humans_tags_and_shared_poses():
+    ds = load_dataset("synthetic_humans", size=dict(n_subjects=3, n_poses=2, n_vertices=300), progress=False,
+                      cache=False)
+    assert ds.name == "synthetic_humans" and len(ds) == 6 and not ds.failures
+    assert ds.classes == ["human_00", "human_01", "human_02"]
+    assert ds.subjects.tolist() == ds.labels.tolist()
+    assert ds.poses.tolist() == [0, 1] * 3
+    assert ds.info["shared_poses"] is True and ds.info["bodies"] == ["man", "woman", "child"]
+    assert len({m.metadata["connectivity"] for m in ds}) == len(ds)
+    with pytest.raises(ValueError, match="unknown synthetic_humans size parameter"):
+        load_dataset("synthetic_humans", size={"n_classes": 3})
+    with pytest.raises(ValueError, match="does not apply"):
+        load_dataset("synthetic_humans", layout="psb")
 
 
 def test_load_synthetic_sizes_and_errors():

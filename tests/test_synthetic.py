@@ -1,4 +1,5 @@
-"""The built-in synthetic data set: determinism, closed manifolds, near-isometry, variants, cache."""
+"""The built-in data sets' generator: determinism, closed manifolds, near-isometry, variants, cache,
+shared plan connectivity, shared poses, and the calibration report."""
 
 from __future__ import annotations
 
@@ -6,13 +7,22 @@ import numpy as np
 import pytest
 
 from canonforms.canon.validate import validate_mesh
+from canonforms.canon.quality import pose_residual
 from canonforms.retrieval import synthetic as S
+from canonforms.retrieval.synthetic import api as A
+from canonforms.retrieval.synthetic import posing as P
+from canonforms.retrieval.synthetic import skinning as K
+from canonforms.retrieval.synthetic import surface as U
+from canonforms.retrieval.synthetic import calibration as C
 from canonforms.retrieval.synthetic import (
+    CLASS_PROFILES,
     SYNTHETIC_CLASSES,
     edge_length_change,
     generate,
+    generate_humans,
     generate_model,
     mesh_topology,
+    plan_of,
 )
 
 NV = 500  # small meshes keep the file fast; the default is 2,000
@@ -30,23 +40,39 @@ def poses():
     return {c: [gm(c, 0, p) for p in range(3)] for c in SYNTHETIC_CLASSES}
 
 
-def test_at_least_ten_classes_named_in_the_brief():
-    assert len(SYNTHETIC_CLASSES) >= 10
-    for c in ("humanoid", "quadruped", "bird", "hand", "octopus", "snake", "centaur", "spider"):
+def test_twelve_plus_classes_several_sharing_a_plan():
+    assert len(SYNTHETIC_CLASSES) >= 12
+    for c in ("cat", "dog", "wolf", "horse"):
+        assert plan_of(c) == "quadruped"
+    for c in ("man", "woman", "child"):
+        assert plan_of(c) == "humanoid"
+    for c in ("bird", "hand", "octopus", "snake", "centaur", "spider"):
         assert c in SYNTHETIC_CLASSES
+    # classes of one plan differ by proportions: their profiles are not all equal
+    profs = {(tuple(sorted(CLASS_PROFILES[c].length.items())), tuple(sorted(CLASS_PROFILES[c].thickness.items())))
+             for c in ("cat", "dog", "wolf", "horse")}
+    assert len(profs) == 4
+    # the plans' own names stay valid classes (neutral proportions)
+    assert generate_model("humanoid", 0, 0, n_vertices=300, cache=False).metadata["plan"] == "humanoid"
 
 
 def test_same_seed_same_mesh_different_seed_different_mesh():
-    a = gm("humanoid", 1, 2, seed=7)
-    S._subject_rest.cache_clear()  # recompute from scratch, not from the in-process memo
-    b = gm("humanoid", 1, 2, seed=7)
+    a = gm("man", 1, 2, seed=7)
+    A._subject_rest.cache_clear()  # recompute from scratch, not from the in-process memos
+    A._plan_rest.cache_clear()
+    P._subject.cache_clear()
+    b = gm("man", 1, 2, seed=7)
     assert np.array_equal(a.vertices, b.vertices)
     assert np.array_equal(a.faces, b.faces)
-    c = gm("humanoid", 1, 2, seed=8)
+    c = gm("man", 1, 2, seed=8)
     assert c.vertices.shape != a.vertices.shape or not np.allclose(c.vertices, a.vertices)
-    # another subject of the same class is another body, not a re-pose
-    d = gm("humanoid", 0, 2, seed=7)
-    assert not (d.faces.shape == a.faces.shape and np.array_equal(d.faces, a.faces))
+    r1, r2 = gm("man", 1, 2, seed=7, remesh=True), gm("man", 1, 2, seed=7, remesh=True)
+    assert np.array_equal(r1.vertices, r2.vertices) and np.array_equal(r1.faces, r2.faces)
+    # another subject of the same class is another body (same plan faces), not a re-pose of this one
+    d = gm("man", 0, 2, seed=7, pose_strength=0.0)
+    e = gm("man", 1, 2, seed=7, pose_strength=0.0)
+    assert np.array_equal(d.faces, e.faces)
+    assert pose_residual(d, e) > 0.01
 
 
 @pytest.mark.parametrize("cls", SYNTHETIC_CLASSES)
@@ -96,14 +122,15 @@ def test_poses_share_connectivity_and_tags(poses):
             assert m.metadata["subject"] == 0 and m.metadata["pose"] == p
             assert m.metadata["variant"] is None and m.metadata["remesh"] is False
             assert m.metadata["connectivity"] == ms[0].metadata["connectivity"]
+            assert m.metadata["plan"] == plan_of(c)
             assert m.name == f"{c}_s0_p{p}"
         assert not np.allclose(ms[0].vertices, ms[1].vertices)
 
 
 def test_remesh_gives_different_connectivity():
-    a = gm("quadruped", 0, 0, remesh=True)
-    b = gm("quadruped", 0, 1, remesh=True)
-    clean = gm("quadruped", 0, 0)
+    a = gm("dog", 0, 0, remesh=True)
+    b = gm("dog", 0, 1, remesh=True)
+    clean = gm("dog", 0, 0)
     for m in (a, b):
         assert mesh_topology(m)["problem"] is None and mesh_topology(m)["genus"] == 0
         assert not (m.faces.shape == clean.faces.shape and np.array_equal(m.faces, clean.faces))
@@ -152,13 +179,13 @@ def test_topo_noise_on_the_snake_stays_closed():
 
 
 def test_generate_order_counts_and_classes():
-    ms = generate(n_classes=2, n_subjects=2, n_poses=2, n_vertices=NV, cache=False)
+    ms = generate(n_classes=2, n_subjects=2, n_poses=2, n_vertices=NV, cache=False, remesh=False)
     assert len(ms) == 8
     tags = [(m.metadata["class"], m.metadata["subject"], m.metadata["pose"]) for m in ms]
     c0, c1 = SYNTHETIC_CLASSES[:2]
     assert tags == [(c, s, p) for c in (c0, c1) for s in range(2) for p in range(2)]
     ms = generate(classes=["snake"], n_subjects=1, n_poses=1, n_vertices=NV, cache=False)
-    assert [m.metadata["class"] for m in ms] == ["snake"]
+    assert [m.metadata["class"] for m in ms] == ["snake"] and ms[0].metadata["remesh"] is True
 
 
 @pytest.mark.parametrize(
@@ -205,12 +232,12 @@ def test_cache_roundtrip_and_corrupted_file(tmp_path):
 
 def test_cache_key_depends_on_every_parameter():
     base = dict(cls="hand", subject=0, pose=0, n_vertices=500, seed=0, variant=None, remesh=False,
-                pose_strength=0.6)
-    keys = {S._cache_key(base)}
+                pose_strength=0.6, shared_poses=False)
+    keys = {A._cache_key(base)}
     for k, v in (("subject", 1), ("pose", 1), ("n_vertices", 501), ("seed", 1), ("variant", "noise"),
-                 ("remesh", True), ("cls", "bird"), ("pose_strength", 0.3)):
-        keys.add(S._cache_key(dict(base, **{k: v})))
-    assert len(keys) == 9
+                 ("remesh", True), ("cls", "bird"), ("pose_strength", 0.3), ("shared_poses", True)):
+        keys.add(A._cache_key(dict(base, **{k: v})))
+    assert len(keys) == 10
 
 
 def test_edge_length_change_needs_shared_faces(poses):
@@ -226,39 +253,43 @@ def test_unwritable_cache_is_not_an_error(tmp_path):
     assert np.array_equal(m.faces, gm("fish", 0, 1).faces)
 
 
-def test_default_size_is_sixty_models_of_2000_vertices():
+def test_default_sizes():
     import inspect
 
     d = {k: p.default for k, p in inspect.signature(generate).parameters.items()}
-    assert (d["n_classes"], d["n_subjects"], d["n_poses"], d["n_vertices"]) == (10, 2, 3, 2000)
-    assert S.SIZES["small"] == dict(n_classes=10, n_subjects=2, n_poses=3, n_vertices=2000)
+    assert (d["n_classes"], d["n_subjects"], d["n_poses"], d["n_vertices"], d["remesh"]) == (None, 2, 2, 2000, True)
+    n = len(SYNTHETIC_CLASSES) * 2 * 2
+    assert 60 <= n <= 80  # the benchmark's default set: 60-80 models
+    assert S.SIZES["small"] == dict(n_classes=len(SYNTHETIC_CLASSES), n_subjects=2, n_poses=2, n_vertices=2000)
     assert inspect.signature(generate_model).parameters["n_vertices"].default == 2000
+    h = {k: p.default for k, p in inspect.signature(generate_humans).parameters.items()}
+    assert h["n_subjects"] >= 10 and h["n_poses"] >= 10 and h["remesh"] is True
 
 
 def test_grid_distance_matches_point_distance():
     """The broadcast grid evaluator (float32) agrees with the point evaluator (float64)."""
-    sk = S._subject_skeleton("centaur", 0, 0)
-    h = S._grid_spacing(sk.prims)
+    sk = P._subject_skeleton("centaur", 0, 0)
+    h = U._grid_spacing(sk.prims)
     origin = np.array([-0.31, -0.52, 0.07])
     ax = [(h * np.arange(0, n)).astype(np.float32) for n in (31, 32, 33)]
     X, Y, Z = np.meshgrid(*[a.astype(np.float64) for a in ax], indexing="ij")
-    P = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1) + origin
+    Pts = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1) + origin
     kinds = set()
     for q in sk.prims:
-        d_grid = S._grid_distance(q, origin, ax)
-        d_ref, _ = S._prim_distance(q, P)
+        d_grid = U._grid_distance(q, origin, ax)
+        d_ref, _ = U._prim_distance(q, Pts)
         assert np.abs(d_grid.ravel() - d_ref).max() < 1e-5, q.kind
         kinds.add(q.kind)
     assert kinds == {"capsule", "ellipsoid"}
 
 
 def test_pose_strength_zero_is_the_rest_pose_and_strain_grows_with_it():
-    rest = S._subject_rest("humanoid", 0, 0, NV)[1]
+    rest = A._subject_rest("humanoid", 0, 0, NV)[1]
     a = gm("humanoid", 0, 1, pose_strength=0.0)
     b = gm("humanoid", 0, 2, pose_strength=0.0)
     assert np.allclose(a.vertices, rest, atol=1e-12) and np.allclose(b.vertices, rest, atol=1e-12)
     means = []
-    for st in (0.2, 0.6):
+    for st in (0.2, 1.0):
         x, y = gm("humanoid", 0, 1, pose_strength=st), gm("humanoid", 0, 2, pose_strength=st)
         means.append(edge_length_change(x, y)[0])
     assert 1e-4 < means[0] < means[1]
@@ -268,46 +299,111 @@ def test_pose_strength_zero_is_the_rest_pose_and_strain_grows_with_it():
 def test_dual_quaternion_skinning_is_exact_for_one_joint_and_rigid_blends(rng):
     """Weights on one joint give that joint's rigid motion; equal transforms blend to themselves."""
     axes = rng.normal(size=(4, 3))
-    R = np.stack([S._rotation(a / np.linalg.norm(a), t) for a, t in zip(axes, rng.uniform(0.1, 3.0, 4))])
+    R = np.stack([P._rotation(a / np.linalg.norm(a), t) for a, t in zip(axes, rng.uniform(0.1, 3.0, 4))])
     t = rng.normal(size=(4, 3))
     V = rng.normal(size=(37, 3))
     for j in range(4):
         W = np.zeros((37, 4))
         W[:, j] = 1.0
-        assert np.allclose(S._skin(V, W, R, t), V @ R[j].T + t[j], atol=1e-12)
+        assert np.allclose(K._skin(V, W, R, t), V @ R[j].T + t[j], atol=1e-12)
     W = rng.dirichlet(np.ones(4), size=37)
     Rs, ts = np.repeat(R[:1], 4, axis=0), np.repeat(t[:1], 4, axis=0)
-    assert np.allclose(S._skin(V, W, Rs, ts), V @ R[0].T + t[0], atol=1e-12)
+    assert np.allclose(K._skin(V, W, Rs, ts), V @ R[0].T + t[0], atol=1e-12)
     # a 90 degree bend blended half-half keeps the distance to the joint (LBS shrinks it by cos 45)
-    Rb = np.stack([np.eye(3), S._rotation(np.array([0.0, 0.0, 1.0]), np.pi / 2)])
+    Rb = np.stack([np.eye(3), P._rotation(np.array([0.0, 0.0, 1.0]), np.pi / 2)])
     tb = np.zeros((2, 3))
     x = np.array([[1.0, 0.0, 0.0]])
     Wh = np.array([[0.5, 0.5]])
-    assert np.isclose(np.linalg.norm(S._skin(x, Wh, Rb, tb)), 1.0)
-    assert np.isclose(np.linalg.norm(S._skin_lbs(x, Wh, Rb, tb)), np.cos(np.pi / 4))
+    assert np.isclose(np.linalg.norm(K._skin(x, Wh, Rb, tb)), 1.0)
+    assert np.isclose(np.linalg.norm(K._skin_lbs(x, Wh, Rb, tb)), np.cos(np.pi / 4))
 
 
-@pytest.mark.parametrize("cls", ["humanoid", "spider", "hand"])
+@pytest.mark.parametrize("cls", ["man", "spider", "hand"])
 def test_posed_parts_do_not_pass_through_each_other(cls):
     """The collision check holds in the final pose: parts clear at rest stay clear of each other."""
-    sk = S._subject_skeleton(cls, 0, 0)
+    sk = P._subject_skeleton(cls, 0, 0)
     owner = np.array([q.owner for q in sk.prims])
-    P0, r, k = S._collision_samples(sk.prims)
-    checked = (S._clearance(sk.prims, P0, r) > S._CLEAR_REST * r[:, None]) & (owner[k][:, None] != owner)
+    P0, r, k = P._collision_samples(sk.prims)
+    checked = (P._clearance(sk.prims, P0, r) > P._CLEAR_REST * r[:, None]) & (owner[k][:, None] != owner)
     worst_free = np.inf
     for pose in range(4):
-        Rg, tg = S._pose_transforms(sk, cls, 0, pose, 0)
-        P = np.einsum("nab,nb->na", Rg[owner[k]], P0) + tg[owner[k]]
-        C = S._clearance(S._pose_prims(sk.prims, Rg, tg), P, r)
-        assert np.all(C[checked] >= S._CLEAR_POSED * np.broadcast_to(r[:, None], C.shape)[checked])
+        Rg, tg = P._pose_transforms(sk, cls, 0, pose, 0)
+        Pp = np.einsum("nab,nb->na", Rg[owner[k]], P0) + tg[owner[k]]
+        C = P._clearance(P._pose_prims(sk.prims, Rg, tg), Pp, r)
+        assert np.all(C[checked] >= P._CLEAR_POSED * np.broadcast_to(r[:, None], C.shape)[checked])
     # without the check the same strength does let parts collide somewhere (the test can fail)
     for pose in range(8):
         J = len(sk.parent)
-        U = S._rng(0, cls, 2, 0, pose).uniform(size=(J, S._POSE_TRIES, 2))
+        U = P._rng(0, cls, 2, 0, pose).uniform(size=(J, P._POSE_TRIES, 2))
         children = [np.nonzero(sk.parent == j)[0] for j in range(J)]
-        Rl = np.stack([S._joint_rotation(sk, j, children, U[j, 0], 1.5) for j in range(J)])
-        Rg, tg = S._globals(sk, Rl)
-        P = np.einsum("nab,nb->na", Rg[owner[k]], P0) + tg[owner[k]]
-        C = S._clearance(S._pose_prims(sk.prims, Rg, tg), P, r)
-        worst_free = min(worst_free, float((C - S._CLEAR_POSED * r[:, None])[checked].min()))
+        Rl = np.stack([P._joint_rotation(sk, j, children, U[j, 0], 1.5) for j in range(J)])
+        Rg, tg = P._globals(sk, Rl)
+        Pp = np.einsum("nab,nb->na", Rg[owner[k]], P0) + tg[owner[k]]
+        C = P._clearance(P._pose_prims(sk.prims, Rg, tg), Pp, r)
+        worst_free = min(worst_free, float((C - P._CLEAR_POSED * r[:, None])[checked].min()))
     assert worst_free < 0
+
+
+def test_one_plan_shares_connectivity_and_the_morph_lies_on_each_body():
+    """remesh=False: every class and subject of a plan has the plan's faces, on its own surface."""
+    cat, horse = gm("cat", 0, 0), gm("horse", 1, 1)
+    assert np.array_equal(cat.faces, horse.faces)
+    assert cat.metadata["connectivity"] == horse.metadata["connectivity"]
+    assert not np.array_equal(cat.faces, gm("man", 0, 0).faces)
+    for cls, sub in (("cat", 0), ("horse", 1), ("child", 1)):
+        sk, V, F, _ = A._subject_rest(cls, sub, 0, NV)
+        h = U._grid_spacing(sk.prims)
+        f = U._union(sk.prims, V, 2 * h)[0]
+        # on the subject's implicit surface: far below the grid cell the meshes are made on
+        assert np.abs(f).max() < 0.1 * h, f"{cls}: |f| up to {np.abs(f).max() / h:.3f} cells"
+        assert mesh_topology(gm(cls, sub, 0, pose_strength=0.0))["problem"] is None
+    # onto the plan's own body the morph only re-relaxes: vertices slide by a fraction of an edge
+    sk0 = P._reference("quadruped")
+    V0, F0 = A._plan_rest("quadruped", NV)
+    E = np.sort(np.concatenate([F0[:, [0, 1]], F0[:, [1, 2]], F0[:, [2, 0]]]), axis=1)
+    mean_edge = np.linalg.norm(V0[E[:, 0]] - V0[E[:, 1]], axis=1).mean()
+    moved = np.linalg.norm(K._morph(np.array(V0), F0, sk0.prims, sk0.prims) - V0, axis=1)
+    assert moved.mean() < 0.25 * mean_edge, moved.mean() / mean_edge
+
+
+def test_humans_share_poses_and_pose_outweighs_body():
+    ms = generate_humans(n_subjects=3, n_poses=3, n_vertices=NV, remesh=False, cache=False)
+    assert [m.metadata["human"] for m in ms] == [f"human_{k:02d}" for k in range(3) for _ in range(3)]
+    assert [m.metadata["class"] for m in ms[::3]] == list(S.HUMAN_BODIES)
+    assert all(m.metadata["shared_poses"] for m in ms)
+    # pose p is the same joint rotations on every subject
+    Rl = A._shared_pose("humanoid", 1, 0, S.POSE_STRENGTH)
+    for k in range(3):
+        body, draw = S.human_subject(k)
+        sk = P._subject(body, draw, 0)
+        Rg, _ = A._pose(sk, body, draw, 1, 0, S.POSE_STRENGTH, True)
+        assert np.allclose(Rg, P._globals(sk, Rl)[0])
+    same_pose = [pose_residual(ms[3 * a + p], ms[3 * b + p]) for a in range(3) for b in range(a) for p in range(3)]
+    same_body = [pose_residual(ms[3 * k + p], ms[3 * k + q]) for k in range(3) for p in range(3) for q in range(p)]
+    assert np.mean(same_pose) < np.mean(same_body), (np.mean(same_pose), np.mean(same_body))
+
+
+def test_icp_residual_oracles(rng):
+    m = gm("dog", 0, 1)
+    R = P._rotation(np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8]), 2.1)
+    moved = m.with_vertices(3.0 * m.vertices @ R.T + np.array([1.0, -2.0, 0.5]))
+    assert C.icp_residual(m, m) < 1e-9
+    assert C.icp_residual(m, moved) < 1e-6  # a similarity copy: ICP from the principal axes finds it
+    other = gm("octopus", 0, 1)
+    assert C.icp_residual(m, other) > 0.1
+
+
+def test_calibration_report_on_a_small_set(capsys):
+    ms = generate(classes=["cat", "horse", "hand"], n_subjects=2, n_poses=2, n_vertices=NV, remesh=False,
+                  cache=False)
+    subj = [f"{m.metadata['class']}_s{m.metadata['subject']}" for m in ms]
+    rep = C.calibration(ms, subject_ids=subj, shared_poses=False, max_pairs=6)
+    assert set(rep) == {"same subject, other pose", "same class, other subject", "same plan, other class",
+                        "other plan"}
+    assert np.isnan(rep["other plan"]["procrustes"]) and rep["other plan"]["icp"] > 0
+    for k in ("same subject, other pose", "same class, other subject", "same plan, other class"):
+        assert 0 < rep[k]["procrustes"] < 1 and rep[k]["pairs"] <= 6
+    # another plan is farther than a re-pose of the same body
+    assert rep["other plan"]["icp"] > rep["same subject, other pose"]["icp"]
+    with capsys.disabled():
+        print("\n" + C.format_calibration(rep, "calibration (3 classes x 2 subjects x 2 poses, 500 vertices)"))
