@@ -532,7 +532,7 @@ def load_synthetic(*, variant: str | None = None, size=None, seed: int = 0, n_ve
                    progress: bool = True, cache: bool = True, cache_dir=None) -> Dataset:
     """The built-in ``synthetic`` set (see :mod:`canonforms.retrieval.synthetic`): non-rigid classes.
 
-    ``size``: None or ``"small"`` (17 classes x 2 subjects x 2 poses = 68
+    ``size``: None or ``"small"`` (17 classes x 4 subjects x 1 pose = 68
     models of 2,000 vertices), ``"medium"``, ``"large"``
     (:data:`synthetic.SIZES`), or a dict of :func:`synthetic.generate`
     parameters (``n_classes``, ``n_subjects``, ``n_poses``, ``n_vertices``,

@@ -271,7 +271,7 @@ def test_load_dataset_errors(tmp_path):
     save_mesh(_icosa(), tmp_path / "cat0.off")
     with pytest.raises(ValueError, match="layout must be one of"):
         load_dataset(tmp_path, layout="modelnet")
-    with pytest.raises(ValueError, match="synthetic data set only"):
+    with pytest.raises(ValueError, match="synthetic data sets only"):
         load_dataset(tmp_path, size="small")
     with pytest.raises(ValueError, match="variant"):
         load_dataset(tmp_path, layout="faust", variant="noise")

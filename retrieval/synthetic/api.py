@@ -26,9 +26,9 @@ VARIANTS = (None, "noise", "topo_noise")
 
 #: named sizes of the default ``synthetic`` set for :func:`generate` (and ``load_dataset(size=...)``)
 SIZES = {
-    "small": dict(n_classes=len(SYNTHETIC_CLASSES), n_subjects=2, n_poses=2, n_vertices=2000),
-    "medium": dict(n_classes=len(SYNTHETIC_CLASSES), n_subjects=3, n_poses=4, n_vertices=3000),
-    "large": dict(n_classes=len(SYNTHETIC_CLASSES), n_subjects=4, n_poses=8, n_vertices=5000),
+    "small": dict(n_classes=len(SYNTHETIC_CLASSES), n_subjects=4, n_poses=1, n_vertices=2000),
+    "medium": dict(n_classes=len(SYNTHETIC_CLASSES), n_subjects=6, n_poses=2, n_vertices=3000),
+    "large": dict(n_classes=len(SYNTHETIC_CLASSES), n_subjects=8, n_poses=4, n_vertices=5000),
 }
 
 #: named sizes of the ``synthetic_humans`` set for :func:`generate_humans`
@@ -104,8 +104,11 @@ def _first_mesh(prims, n_vertices, offsets, genus0, cls, subject, pose):
 def _build(cls, subject, pose, n_vertices, seed, variant, remesh, pose_strength, shared_poses):
     sk = _subject(cls, subject, seed)
     Rg, tg = _pose(sk, cls, subject, pose, seed, pose_strength, shared_poses)
-    # remeshed models: grids shifted by seeded sub-cell offsets, the next one if a grid's mesh fails
-    offsets = _rng(seed, cls, 3, subject, pose).uniform(0.0, 1.0, (_MESH_TRIES, 3)) if remesh else np.zeros((1, 3))
+    # remeshed models: grids shifted by seeded sub-cell offsets, the next one if a grid's mesh fails;
+    # a topo_noise model without remesh starts from the unshifted grid
+    offsets = _rng(seed, cls, 3, subject, pose).uniform(0.0, 1.0, (_MESH_TRIES, 3))
+    if not remesh:
+        offsets[0] = 0.0
     if variant == "topo_noise":
         posed = _pose_prims(sk.prims, Rg, tg)
         br = _bridge(sk, posed, sk.prims)
@@ -311,8 +314,8 @@ def _positive(**kw):
 def generate(
     *,
     n_classes: int | None = None,
-    n_subjects: int = 2,
-    n_poses: int = 2,
+    n_subjects: int = 4,
+    n_poses: int = 1,
     n_vertices: int = 2000,
     seed: int = 0,
     variant: str | None = None,
@@ -327,9 +330,11 @@ def generate(
 
     ``classes`` picks classes by name (any of :data:`ALL_CLASSES`);
     otherwise the first ``n_classes`` of :data:`SYNTHETIC_CLASSES` (all of
-    them for ``None``).  Default: 17 classes x 2 subjects x 2 poses = 68
+    them for ``None``).  Default: 17 classes x 4 subjects x 1 pose = 68
     models of 2,000 vertices, each re-meshed on its own (``remesh=True``),
-    each pose drawn for its model.  Other parameters as in :func:`generate_model`.
+    each pose drawn for its model: every model is another body in another
+    pose, so no two models of a class share a body (as TOSCA's classes of
+    similar animals do not).  Other parameters as in :func:`generate_model`.
     """
     if classes is None:
         if n_classes is None:

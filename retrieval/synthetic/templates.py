@@ -471,7 +471,10 @@ class Profile:
         named ``<name>L`` / ``<name>R``: give the name without the side).
     spread : float
         Subjects of the class draw every group factor in
-        ``[1 - spread, 1 + spread]`` around the profile (seeded, symmetric).
+        ``[1 - spread, 1 + spread]`` around the profile (seeded, symmetric):
+        0.12 for the classes sharing a plan (subjects of neighbouring classes
+        overlap in proportions, as a large dog and a small wolf do), 0.22
+        for a class alone on its plan.
     """
 
     plan: str
@@ -479,7 +482,7 @@ class Profile:
     thickness: dict = field(default_factory=dict)
     joint_length: dict = field(default_factory=dict)
     joint_thickness: dict = field(default_factory=dict)
-    spread: float = 0.08
+    spread: float = 0.12
 
     def length_of(self, group: str, joint: str) -> float:
         return self.length.get(group, 1.0) * self.joint_length.get(joint.rstrip("LR"), 1.0)
@@ -516,7 +519,8 @@ _HUMANOIDS = {
 #: every class the generator knows: the default set's classes, then each plan under its own name
 #: (the plan's neutral proportions)
 CLASS_PROFILES: dict = {**_QUADRUPEDS, **_HUMANOIDS,
-                        **{p: Profile(p) for p in PLANS if p not in ("humanoid", "quadruped")},
+                        # a class alone on its plan varies more (several species of one kind)
+                        **{p: Profile(p, spread=0.22) for p in PLANS if p not in ("humanoid", "quadruped")},
                         "humanoid": Profile("humanoid"), "quadruped": Profile("quadruped")}
 
 #: the default set's classes, in the order ``generate(n_classes=k)`` takes them: the seven classes
