@@ -156,19 +156,22 @@ def test_noise_variant_is_uniform_and_bounded(cls):
     assert np.array_equal(again.vertices, noisy.vertices)
 
 
-#: one class a plan (the snake has its own test); 1,000 vertices: a fused thin part (a fish's fin
-#: bridged to its tail) does not decimate to a clean manifold at a few hundred vertices
+#: one class a plan (the snake has its own test); 1,000 vertices, 2,000 for the fish: a bridge
+#: from a thin fin tip does not decimate to a clean manifold at fewer vertices (a RuntimeError
+#: naming the model, see docs/datasets.md)
 TOPO_CLASSES = ["cat", "man"] + [c for c in SYNTHETIC_CLASSES if plan_of(c) == c and c != "snake"]
+TOPO_NV = {"fish": 2000}
 
 
 @pytest.mark.parametrize("cls", TOPO_CLASSES)
 def test_topo_noise_fuses_limbs(cls):
     """A bridge between a limb end and a distant part adds a handle: genus >= 1."""
-    m = gm(cls, 0, 0, variant="topo_noise", n_vertices=1000)
+    nv = TOPO_NV.get(cls, 1000)
+    m = gm(cls, 0, 0, variant="topo_noise", n_vertices=nv)
     topo = mesh_topology(m)
     assert topo["problem"] is None, topo["problem"]
     assert topo["genus"] >= 1, f"{cls}: topo_noise left genus {topo['genus']}"
-    clean = gm(cls, 0, 0, n_vertices=1000)
+    clean = gm(cls, 0, 0, n_vertices=nv)
     assert mesh_topology(clean)["genus"] == 0
     assert m.metadata["variant"] == "topo_noise"
     assert m.metadata["connectivity"] != clean.metadata["connectivity"]
