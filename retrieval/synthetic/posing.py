@@ -5,7 +5,7 @@ times a seeded spread per body part (left/right symmetric), so the subjects
 of a class vary around the class's proportions.  Scaling moves each joint
 along its rest bone direction, so bone directions (and hence every joint's
 swing axes) are the plan's: a pose drawn on one subject applies unchanged to
-any other subject of the plan (:func:`pose_local` / :func:`globals_from_local`).
+any other subject of the plan (:func:`_pose_local`, then :func:`_globals`).
 
 A *pose* rotates each joint within its limits, scaled by ``strength``:
 always a swing about an axis perpendicular to the bone, never a twist (a
