@@ -42,7 +42,14 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_model  # noqa: E402  (bench/common.py)
+
 ROOT = Path(__file__).resolve().parents[1]
+
+#: framework keywords of the default run: 3DSP on a 128^3 grid (the library's and the paper's
+#: default is 256^3, eight times the voxels; pass --fw-options '{"3dsp": {"resolution": 256}}')
+DEFAULT_FW_OPTIONS = {"3dsp": {"resolution": 128}}
 
 
 # ----------------------------------------------------------------------------- code version
@@ -427,8 +434,10 @@ def parse_args(argv=None):
                    " folders: simplify larger meshes to this many (the paper used 2,000)")
     p.add_argument("--methods", default="all", help="comma-separated registry keys, or 'all'")
     p.add_argument("--frameworks", default="all", help="comma-separated: cmbof,3dsp, or 'all' (available)")
-    p.add_argument("--fw-options", type=json.loads, default={},
-                   help='JSON keywords per framework, e.g. \'{"3dsp": {"resolution": 128}, "cmbof": {"n_words": 500}}\'')
+    p.add_argument("--fw-options", type=json.loads, default=DEFAULT_FW_OPTIONS,
+                   help='JSON keywords per framework, e.g. \'{"3dsp": {"resolution": 256}, "cmbof": {"n_words": 500}}\''
+                        f' (default {json.dumps(DEFAULT_FW_OPTIONS)}: a 128^3 3DSP grid keeps the default run'
+                        ' within 30 minutes on a 2-core CPU; the paper used 256^3)')
     p.add_argument("--out", default=str(ROOT / "out" / "bench"), help="output folder")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="local worker processes")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (fan out over a cluster)")
@@ -513,7 +522,8 @@ def main(argv=None) -> int:
         "host": f"{platform.node()} ({os.cpu_count()} cores)", "python": sys.version.split()[0],
         "numpy": np.__version__, "warp": warp.__version__,
         "canonforms": canonforms.__version__, "code_version": version,
-        "jobs": args.jobs, "reuse_geodesics": args.reuse_geodesics, "wall_seconds": round(time.perf_counter() - t_start, 1),
+        "jobs": args.jobs, "reuse_geodesics": args.reuse_geodesics, "fw_options": json.dumps(args.fw_options),
+        "cpu": cpu_model(), "wall_seconds": round(time.perf_counter() - t_start, 1),
     }
     report = write_reports(out, ds, methods, seconds, records, results, frameworks, meta)
     print(report)
