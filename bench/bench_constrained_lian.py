@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
+import sys
 import statistics
 import time
 from datetime import datetime, timezone
@@ -32,22 +32,15 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_model  # noqa: E402  (bench/common.py)
+
 #: Pickup et al. 2018, Table 7: average time a model on the authors' machines
 PAPER_TABLE7 = {
     "constrained_mds": "10-99 s",
     "lian": "about 20 min",
     "classic_mds": "45 s (2,000 vertices)",
 }
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _load() -> str:

@@ -33,17 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_model  # noqa: E402  (bench/common.py)
+
 PAPER_TABLE7 = "skeleton methods 11-94 s a model (Pickup et al. 2018, Table 7)"
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _stages(mesh, device, simplify_to):
@@ -121,7 +114,7 @@ def main(argv=None):
     import warp
 
     head = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "device": args.device, "cpu": _cpu_model(), "python": platform.python_version(),
+            "device": args.device, "cpu": cpu_model(), "python": platform.python_version(),
             "numpy": np.__version__, "scipy": __import__("scipy").__version__, "warp": warp.__version__,
             "command": "python bench/bench_skeleton.py " + " ".join(argv if argv is not None else sys.argv[1:])}
     lines = [f"# skeleton canonical form ({head['date']})", "", f"`{head['command']}`", "",

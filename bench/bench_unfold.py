@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
+import sys
 import statistics
 import time
 from pathlib import Path
@@ -28,15 +28,8 @@ from canonforms.canon.unfold import edge_constraints, host_step, host_sweep
 from canonforms.kernels.unfold import UnfoldKernel, UnfoldTuning
 from canonforms.retrieval.synthetic import generate_model
 
-
-def _cpu():
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_model  # noqa: E402  (bench/common.py)
 
 
 def _check(device):
@@ -80,14 +73,14 @@ def main():
     out = Path("bench/results")
     out.mkdir(parents=True, exist_ok=True)
     tag = args.device.replace(":", "")
-    head = (f"# bench_unfold ({time.strftime('%Y-%m-%d', time.gmtime())})\n\ndevice {args.device}; CPU {_cpu()};"
+    head = (f"# bench_unfold ({time.strftime('%Y-%m-%d', time.gmtime())})\n\ndevice {args.device}; CPU {cpu_model()};"
             f" kernel check max |kernel - numpy| = {err:.1e}; command `python bench/bench_unfold.py --device"
             f" {args.device}{' --quick' if args.quick else ''}`\n\n| method | vertices | s / model (median) | repeats |"
             " mean edge distortion |\n|---|---|---|---|---|\n")
     body = "".join(f"| {r['method']} | {r['n']} | {r['seconds']:.2f} | {r['repeats']} | {r['edge_mean']:.3f} |\n"
                    for r in rows)
     (out / f"bench_unfold_{tag}.md").write_text(head + body)
-    (out / f"bench_unfold_{tag}.json").write_text(json.dumps(dict(device=args.device, cpu=_cpu(), rows=rows), indent=1))
+    (out / f"bench_unfold_{tag}.json").write_text(json.dumps(dict(device=args.device, cpu=cpu_model(), rows=rows), indent=1))
     print(head + body)
 
 

@@ -24,22 +24,15 @@ import argparse
 import datetime
 import itertools
 import json
-import platform
+import sys
 import time
 import traceback
 from pathlib import Path
 
 import numpy as np
 
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_model  # noqa: E402  (bench/common.py)
 
 
 def main(argv=None):
@@ -112,7 +105,7 @@ def main(argv=None):
 
     lines = [f"# skeleton row on the synthetic data set ({datetime.date.today().isoformat()})", "",
              f"`python bench/eval_skeleton.py {' '.join(argv) if argv else ''}`".replace(" `", "`"),
-             f"device {args.device}, CPU {_cpu_model()}", "",
+             f"device {args.device}, CPU {cpu_model()}", "",
              f"models: {len(keys)}, skeleton failures: {sum(f['method'] == 'skeleton' for f in failures)},"
              f" classic MDS failures: {sum(f['method'] == 'classic_mds' for f in failures)}", ""]
     lines += ["## Detail kept (models where both rows ran)", "",
@@ -162,7 +155,7 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     (out / f"eval_skeleton_{args.device.split(':')[0]}.md").write_text("\n".join(lines) + "\n")
     (out / f"eval_skeleton_{args.device.split(':')[0]}.json").write_text(json.dumps(
-        {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(), "device": args.device, "cpu": _cpu_model(),
+        {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(), "device": args.device, "cpu": cpu_model(),
          "rows": rows, "pairs": pairs, "failures": failures}, indent=1))
     print("\n".join(lines))
     return 1 if failures else 0

@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import platform
+import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -25,17 +25,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_model  # noqa: E402  (bench/common.py)
+
 METHODS = ("classic_mds", "constrained_mds", "lian")
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _pairs(meshes, forms):

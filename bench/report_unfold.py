@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
+import sys
 import time
 from pathlib import Path
 
@@ -28,12 +28,8 @@ from canonforms.canon.quality import edge_length_distortion, pose_residual
 from canonforms.retrieval import load_dataset
 from canonforms.retrieval.synthetic import generate_model
 
-
-def _cpu():
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor()
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_model  # noqa: E402  (bench/common.py)
 
 
 def main():
@@ -73,7 +69,7 @@ def main():
         rows.append(r)
     out.parent.mkdir(parents=True, exist_ok=True)
     lines = [f"# liu / yusuf over the synthetic set ({time.strftime('%Y-%m-%d', time.gmtime())})", "",
-             f"device {args.device}; CPU {_cpu()}; command `python bench/report_unfold.py --device {args.device}`", "",
+             f"device {args.device}; CPU {cpu_model()}; command `python bench/report_unfold.py --device {args.device}`", "",
              "| method / variant | meshes | failures | mean edge distortion | worst mesh | median s |", "|---|---|---|---|---|---|"]
     for k, v in summary.items():
         lines.append(f"| {k} | {v['n']} | {len(v['failures'])} | {v['edge_mean']:.3f} | {v['edge_max_of_means']:.3f} | {v['sec_median']:.2f} |")
@@ -108,7 +104,7 @@ def topo_pairs(args):
         rows.append(r)
     keys = ("input_clean", "input_topo", "classic_mds_clean", "classic_mds_topo", "yusuf_clean", "yusuf_topo")
     lines = [f"# Pose residual with topological noise ({time.strftime('%Y-%m-%d', time.gmtime())})", "",
-             f"device {args.device}; CPU {_cpu()}; command `python bench/report_unfold.py --topo-pairs --device {args.device}`",
+             f"device {args.device}; CPU {cpu_model()}; command `python bench/report_unfold.py --topo-pairs --device {args.device}`",
              "", "clean: poses 0 / 1 (shared connectivity); topo: fused pose 1 against clean pose 0 through the"
              " nearest-vertex map of pose 1", "", "| class | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
     for r in rows:

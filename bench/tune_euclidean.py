@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import platform
+import sys
 import time
 from pathlib import Path
 
@@ -27,15 +27,8 @@ from canonforms.canon import canonical_form
 from canonforms.canon.quality import edge_length_distortion, pose_residual
 from canonforms.retrieval import load_dataset
 
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import cpu_model  # noqa: E402  (bench/common.py)
 
 
 def pose_pairs(ds):

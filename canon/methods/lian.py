@@ -89,8 +89,8 @@ def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 24, min
         (default 2,000, the paper's protocol); None: the full mesh.
     n_seeds : int
         Random-walk seeds, i.e. at most this many parts (default 24: more
-        parts follow the guide better, each seam costs detail; the trade-off
-        measured on the built-in data set is in ``docs/perf_constrained_lian.md``).
+        parts follow the guide better, each seam costs detail; see
+        ``docs/perf_constrained_lian.md`` for the trade-off on the built-in data set).
     min_area : float
         Parts below this fraction of the area merge into a neighbour (0.01).
     seam_rings : int
