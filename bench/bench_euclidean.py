@@ -40,7 +40,7 @@ import scipy.sparse as sp
 from tqdm import tqdm
 
 from canonforms.canon import Mesh, simplify
-from canonforms.canon.conformal import mesh_edges
+from canonforms.canon.mesh import unique_edges
 from canonforms.canon.meshops import icosphere
 from canonforms.canon.methods.euclidean import BETA_NORMALISED, BETA_RANDOM, euclidean_embedding
 from canonforms.canon.sparse_mds import LaplacianSolver, sparse_guttman_step, weight_laplacian
@@ -67,7 +67,7 @@ def correctness(device) -> float:
     rng = np.random.default_rng(0)
     V, F = icosphere(2)
     n = len(V)
-    E = mesh_edges(F, n)
+    E = unique_edges(F)
     es = {tuple(e) for e in E.tolist()}
     c = rng.choice(n, 12, replace=False)
     a, b = np.triu_indices(12, 1)
