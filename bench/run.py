@@ -225,7 +225,9 @@ def available_frameworks():
     return fw
 
 
-def run_retrieval(ds, methods, forms, frameworks, args, out, log):
+def run_retrieval(ds, methods, forms, frameworks, args, out, log, failed: list):
+    """Every framework on every method's forms; a framework that fails on a method is appended
+    to ``failed`` as ``(framework label, method, message)`` and shown as failed in the tables."""
     from canonforms.retrieval import evaluate, pose_confusion, write_psb_matrix
 
     results = {}
@@ -244,6 +246,7 @@ def run_retrieval(ds, methods, forms, frameworks, args, out, log):
                 D = fw.distance_matrix([forms[m][i] for i in ok])
             except Exception as exc:
                 log(f"FAILED {flabel} on {m}: {type(exc).__name__}: {exc}")
+                failed.append((flabel, m, f"{type(exc).__name__}: {exc}"))
                 continue
             secs = time.perf_counter() - t0
             labels = np.asarray(ds.labels)[ok]
@@ -342,7 +345,7 @@ def gallery(ds, methods, forms, path, per_class=1, max_cols=8, device="cpu"):
 
 # ----------------------------------------------------------------------------- reports
 
-def write_reports(out, ds, methods, seconds, records, results, frameworks, meta):
+def write_reports(out, ds, methods, seconds, records, results, frameworks, meta, fw_failures=()):
     from canonforms.canon import METHODS
 
     failures = [r for r in records if r[2] == "failed"]
@@ -384,11 +387,13 @@ def write_reports(out, ds, methods, seconds, records, results, frameworks, meta)
     if has_shared_poses(ds):
         lines += write_pose_tables(out, ds, methods, results, frameworks)
     lines += ["## Failures", ""]
-    if failures or ds.failures:
+    if failures or ds.failures or fw_failures:
         for path, why in ds.failures:
             lines.append(f"- load {path}: {why}")
         for idx, m, _, _, msg in failures:
             lines.append(f"- {m} on {ds.meshes[idx].name}: {msg.splitlines()[0]}")
+        for flabel, m, msg in fw_failures:
+            lines.append(f"- {flabel} on the {m} forms: {msg.splitlines()[0]}")
     else:
         lines.append("none")
     lines.append("")
@@ -405,7 +410,8 @@ def write_reports(out, ds, methods, seconds, records, results, frameworks, meta)
                    for i, (m, c) in enumerate(zip(ds.meshes, ds.labels))],
         "seconds_per_model": {m: seconds[m] for m in methods},
         "failures": [{"mesh": ds.meshes[r[0]].name, "method": r[1], "error": r[4]} for r in failures]
-                    + [{"file": p, "error": why} for p, why in ds.failures],
+                    + [{"file": p, "error": why} for p, why in ds.failures]
+                    + [{"framework": f, "method": m, "error": msg} for f, m, msg in fw_failures],
     }
     (out / "results.json").write_text(json.dumps(js, indent=1, default=_json_default))
     return "\n".join(lines)
@@ -500,7 +506,8 @@ def main(argv=None) -> int:
     cache_dir = out / "cache"
     records = compute_forms(ds, methods, args, cache_dir, version, log)
     forms, seconds = gather(ds, methods, cache_dir, version)
-    results = run_retrieval(ds, methods, forms, frameworks, args, out, log)
+    fw_failures: list = []
+    results = run_retrieval(ds, methods, forms, frameworks, args, out, log, fw_failures)
 
     if results:
         from canonforms.retrieval.metrics import precision_recall_plot
@@ -525,7 +532,7 @@ def main(argv=None) -> int:
         "jobs": args.jobs, "reuse_geodesics": args.reuse_geodesics, "fw_options": json.dumps(args.fw_options),
         "cpu": cpu_model(), "wall_seconds": round(time.perf_counter() - t_start, 1),
     }
-    report = write_reports(out, ds, methods, seconds, records, results, frameworks, meta)
+    report = write_reports(out, ds, methods, seconds, records, results, frameworks, meta, fw_failures)
     print(report)
     log(f"wrote {out}/results.md, results.json, retrieval.csv, timings.csv, PNGs")
     n_fail = sum(1 for r in records if r[2] == "failed")
