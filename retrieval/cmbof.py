@@ -62,7 +62,7 @@ import numpy as np
 
 from canonforms.canon.mesh import Mesh
 
-from .features import Codebook, mirror_descriptors, order_free_rows
+from .features import Codebook, check_meshes, mirror_descriptors, order_free_rows
 from .pose import POSE_METHODS, Pose, pose_normalise
 from .views import N_VIEWS, rotation_permutations, symmetry_permutations, view_directions, view_frames
 
@@ -84,20 +84,6 @@ def mirror_permutations() -> np.ndarray:
     """
     refl = symmetry_permutations()[24:].astype(np.int32)
     return np.ascontiguousarray(np.concatenate([N_VIEWS + refl, refl], axis=1))
-
-
-def _check_meshes(meshes) -> list[Mesh]:
-    if isinstance(meshes, Mesh):
-        raise ValueError("meshes must be a sequence of Mesh, got a single Mesh (wrap it in a list)")
-    if not isinstance(meshes, Sequence) or isinstance(meshes, (str, bytes)):
-        raise ValueError(f"meshes must be a sequence of canonforms Mesh, got {type(meshes).__name__}")
-    meshes = list(meshes)
-    if not meshes:
-        raise ValueError("meshes is empty: need at least one Mesh")
-    for i, m in enumerate(meshes):
-        if not isinstance(m, Mesh):
-            raise ValueError(f"meshes[{i}] must be a canonforms Mesh, got {type(m).__name__}")
-    return meshes
 
 
 class CMBOF:
@@ -373,7 +359,7 @@ class CMBOF:
     # --------------------------------------------------------------- public API
     def fit(self, meshes: Sequence[Mesh]) -> "CMBOF":
         """Build the codebook from the SIFT descriptors of ``meshes`` (all their rendered views)."""
-        meshes = _check_meshes(meshes)
+        meshes = check_meshes(meshes)
         self.timings_ = {}
         self._fit_codebook(self._features(meshes))
         return self
@@ -387,13 +373,13 @@ class CMBOF:
             Word counts per view (rows 66.. are the mirrored images).
         """
         self._check_fitted()
-        meshes = _check_meshes(meshes)
+        meshes = check_meshes(meshes)
         self.timings_ = {}
         return self._histograms(self._features(meshes))
 
     def fit_transform(self, meshes: Sequence[Mesh]) -> np.ndarray:
         """:meth:`fit` then :meth:`transform`, rendering and describing each mesh once."""
-        meshes = _check_meshes(meshes)
+        meshes = check_meshes(meshes)
         self.timings_ = {}
         feats = self._features(meshes)
         self._fit_codebook(feats)
@@ -471,7 +457,7 @@ class CMBOF:
         The views are rendered and described once; every codebook's matrix is
         kept in ``distance_matrices_`` and the first one's is returned.
         """
-        meshes = _check_meshes(meshes)
+        meshes = check_meshes(meshes)
         self.timings_ = {}
         feats = self._features(meshes)
         if self.codebook_ is None:

@@ -24,6 +24,8 @@ from typing import Sequence
 
 import numpy as np
 
+from canonforms.canon.mesh import Mesh
+
 __all__ = [
     "SIFT_DEFAULTS",
     "depth_to_uint8",
@@ -33,6 +35,7 @@ __all__ = [
     "mirror_descriptors",
     "Codebook",
     "order_free_rows",
+    "check_meshes",
 ]
 
 #: OpenCV SIFT parameters (``cv2.SIFT_create`` keywords) used unless overridden.
@@ -479,3 +482,18 @@ class Codebook:
         view_of = np.repeat(np.arange(len(views)), sizes)
         counts = np.bincount(view_of * self.n_words + words, minlength=H.size)
         return counts.reshape(H.shape).astype(np.float32)
+
+
+def check_meshes(meshes) -> list[Mesh]:
+    """The input of a framework's fit / transform: a non-empty sequence of canonforms Mesh."""
+    if isinstance(meshes, Mesh):
+        raise ValueError("meshes must be a sequence of Mesh, got a single Mesh (wrap it in a list)")
+    if not isinstance(meshes, Sequence) or isinstance(meshes, (str, bytes)):
+        raise ValueError(f"meshes must be a sequence of canonforms Mesh, got {type(meshes).__name__}")
+    meshes = list(meshes)
+    if not meshes:
+        raise ValueError("meshes is empty: need at least one Mesh")
+    for i, m in enumerate(meshes):
+        if not isinstance(m, Mesh):
+            raise ValueError(f"meshes[{i}] must be a canonforms Mesh, got {type(m).__name__}")
+    return meshes

@@ -50,7 +50,7 @@ import numpy as np
 
 from canonforms.canon.mesh import Mesh
 
-from .features import order_free_rows
+from .features import check_meshes, order_free_rows
 from .pose import normalise, pca_rotation
 from .surf3d import Surf3DFeatures, Surf3DParams, surf3d_features
 
@@ -63,20 +63,6 @@ def pyramid_weights(levels: int) -> np.ndarray:
     w = np.array([1.0 / 2 ** (L - l + 1) for l in range(L + 1)])
     w[0] = 1.0 / 2**L
     return w
-
-
-def _check_meshes(meshes) -> list[Mesh]:
-    if isinstance(meshes, Mesh):
-        raise ValueError("meshes must be a sequence of Mesh, got a single Mesh (wrap it in a list)")
-    if not isinstance(meshes, Sequence) or isinstance(meshes, (str, bytes)):
-        raise ValueError(f"meshes must be a sequence of canonforms Mesh, got {type(meshes).__name__}")
-    meshes = list(meshes)
-    if not meshes:
-        raise ValueError("meshes is empty: need at least one Mesh")
-    for i, m in enumerate(meshes):
-        if not isinstance(m, Mesh):
-            raise ValueError(f"meshes[{i}] must be a canonforms Mesh, got {type(m).__name__}")
-    return meshes
 
 
 class SpatialPyramid3D:
@@ -253,7 +239,7 @@ class SpatialPyramid3D:
     # --------------------------------------------------------------- public API
     def fit(self, meshes: Sequence[Mesh]) -> "SpatialPyramid3D":
         """Fit the vocabularies on the 3D SURF descriptors of ``meshes``."""
-        meshes = _check_meshes(meshes)
+        meshes = check_meshes(meshes)
         self.timings_ = {}
         self._fit_vocabularies(self._features(meshes))
         return self
@@ -276,13 +262,13 @@ class SpatialPyramid3D:
         of each stored entry (:func:`pyramid_weights`).
         """
         self._check_fitted()
-        meshes = _check_meshes(meshes)
+        meshes = check_meshes(meshes)
         self.timings_ = {}
         return self._describe(self._features(meshes))
 
     def fit_transform(self, meshes: Sequence[Mesh]) -> list:
         """:meth:`fit` then :meth:`transform`, describing each mesh once."""
-        meshes = _check_meshes(meshes)
+        meshes = check_meshes(meshes)
         self.timings_ = {}
         feats = self._features(meshes)
         self._fit_vocabularies(feats)
