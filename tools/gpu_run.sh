@@ -14,6 +14,10 @@
 #   cmbof       CM-BOF descriptors a model in a batch, clock matching (bench_cmbof.py)
 #   compare     geodesics, smacof and cmbof for this tree and for another one, interleaved
 #               (OLD_SITE / OLD_BENCH: the other tree's installed site and bench/ folder)
+#   rows_tests  the tests of the later rows, 3D spatial pyramids and their kernels on CUDA alone
+#   euclidean unfold skeleton constrained_lian spatial_pyramid
+#               bench_<name>.py --device cuda --quick (each under two minutes)
+#   fullres     all pairs, classic MDS and LS-MDS at n = 10k, 20k, 50k (bench_fullres.py)
 #
 # Environment: SITE (PYTHONPATH of the canonforms to measure, default /tmp/site), BENCH (the folder
 # of the bench scripts, default bench), TAG (suffix of the result files, default new), OUT (where
@@ -57,7 +61,20 @@ for s in "$@"; do
         echo "--- $fam old"; $fam "$OLD_SITE" "$OLD_BENCH" old
         echo "--- $fam new"; $fam "$SITE" "$BENCH" "$TAG"
       done ;;
-    *) echo "unknown section $s (tests tests_all geodesics smacof cmbof compare)"; exit 2 ;;
+    rows_tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 200 \
+             python3 -m pytest -q -p no:cacheprovider tests/test_sparse_smacof.py tests/test_euclidean.py \
+             tests/test_conformal.py tests/test_unfold.py tests/test_unfold_methods.py tests/test_fit.py \
+             tests/test_arap.py tests/test_segmentation.py tests/test_constrained_lian.py tests/test_skeleton.py \
+             tests/test_skeleton_deform.py tests/test_skeleton_method.py tests/test_voxel.py tests/test_surf3d.py \
+             tests/test_spatial_pyramid.py tests/test_order_free.py 2>&1 | tee "$OUT/tests_rows_cuda.log" | tail -25 ;;
+    euclidean|unfold|skeleton|constrained_lian|spatial_pyramid)
+           PYTHONPATH=$SITE timeout 120 python3 "$BENCH/bench_$s.py" --device cuda --quick 2>&1 \
+             | tee "$OUT/$s.log" | tail -12 ;;
+    fullres) PYTHONPATH=$SITE timeout 300 python3 "$BENCH/bench_fullres.py" --device cuda --sizes 10000,20000,50000 \
+             --shapes sphere --methods geodesics,classic_mds,ls_mds --timeout 90 --out "$OUT" 2>&1 \
+             | tee "$OUT/fullres.log" | tail -20 ;;
+    *) echo "unknown section $s (tests tests_all rows_tests geodesics smacof cmbof compare euclidean unfold"\
+            "skeleton constrained_lian spatial_pyramid fullres)"; exit 2 ;;
   esac
 done
 ls -R "$OUT" | head -40

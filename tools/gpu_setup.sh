@@ -4,6 +4,10 @@
 #   SRC=.old SITE=/tmp/site_old . tools/gpu_setup.sh   # another tree (e.g. the previous commit) -> its own site
 # Warp comes as two carried pieces (/tmp/w/part00 from an earlier call and .devwarp/b/), the
 # other wheels from .whl/ (optional); the project is installed (not editable) into $SITE.
+# The GPU machine has no trimesh or fast-simplification (simplify_to=, the skeleton and Lian rows need
+# them): fetch them here first and carry .whl/ --
+#   pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
+#     --platform manylinux_2_28_x86_64 --platform manylinux2014_x86_64 -d .whl trimesh fast-simplification
 set -e
 SRC=${SRC:-.}
 SITE=${SITE:-/tmp/site}
