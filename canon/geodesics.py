@@ -56,6 +56,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..kernels._symmetrize import symmetrize_inplace
 from .mesh import Mesh, as_mesh_arrays
 from .tolerances import TOL, Tolerances
 
@@ -437,22 +438,10 @@ class GeodesicSolver:
             rows = np.arange(j, min(j + b, self.n), dtype=np.int64)
             self.distances(rows, dtype=dtype, out=out[j:j + b])
         if symmetrize:
-            _symmetrize_tiles(out, "mean" if self.method == "heat" else "min")
+            symmetrize_inplace(out, "mean" if self.method == "heat" else "min", tile=2048)
         np.fill_diagonal(out, 0.0)
         out.flush()
         return out
-
-
-def _symmetrize_tiles(D: np.ndarray, how: str, tile: int = 2048) -> None:
-    """``D <- min(D, D.T)`` or ``(D + D.T) / 2`` in place, tile by tile (no ``(n, n)`` temporary)."""
-    n = D.shape[0]
-    for i in range(0, n, tile):
-        for j in range(i, n, tile):
-            a = np.asarray(D[i:i + tile, j:j + tile])
-            bt = np.asarray(D[j:j + tile, i:i + tile]).T
-            m = np.minimum(a, bt) if how == "min" else 0.5 * (a + bt)
-            D[i:i + tile, j:j + tile] = m
-            D[j:j + tile, i:i + tile] = m.T
 
 
 def _as_dtype(dtype) -> np.dtype:

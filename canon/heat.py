@@ -42,6 +42,7 @@ Departures from the paper, all small:
 from __future__ import annotations
 
 import contextlib
+import functools
 from dataclasses import dataclass
 from typing import Callable
 
@@ -50,6 +51,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
+from ..kernels._symmetrize import symmetrize_inplace
 from .mesh import as_mesh_arrays, unique_edges
 from .operators import cotan_laplacian, face_gradient_operator, mass_matrix
 
@@ -429,20 +431,8 @@ class HeatSolver:
                 S = np.arange(j, min(n, j + b))
                 D[j:j + len(S)] = self._forward(S, keep=False).D
         if symmetrize:
-            _symmetrize_inplace(D)
+            symmetrize_inplace(D, "mean")
         return D
-
-
-def _symmetrize_inplace(D: np.ndarray, block: int = 1024) -> None:
-    """``D <- (D + D^T) / 2`` tile by tile, without an (n, n) temporary."""
-    n = D.shape[0]
-    for i in range(0, n, block):
-        for j in range(i, n, block):
-            a = D[i:i + block, j:j + block]
-            c = D[j:j + block, i:i + block]
-            avg = 0.5 * (a + c.T)
-            D[i:i + block, j:j + block] = avg
-            D[j:j + block, i:i + block] = avg.T
 
 
 # ----------------------------------------------------------------------------- adjoint
@@ -671,32 +661,32 @@ def heat_geodesics_with_grad(V, F, sources, loss_fn: Callable[[np.ndarray], tupl
 
 # ----------------------------------------------------------------------------- torch
 
-_TORCH_FN = None
-
-
+@functools.cache
 def _torch_function():
-    global _TORCH_FN
-    if _TORCH_FN is None:
-        import torch
+    """The ``torch.autograd.Function`` of :func:`heat_geodesics_torch`, built on first use.
 
-        class _HeatGeodesics(torch.autograd.Function):
-            @staticmethod
-            def forward(ctx, V, F_np, S_np, t, boundary):
-                Vn = V.detach().cpu().numpy().astype(np.float64)
-                solver = HeatSolver(Vn, F_np, t=t, boundary=boundary)
-                D = solver.distances(S_np)
-                ctx.solver, ctx.S = solver, S_np
-                return torch.as_tensor(D, dtype=V.dtype, device=V.device)
+    Built lazily so that importing this module does not import torch; cached
+    because the class is the same every time (no state, nothing it switches).
+    """
+    import torch
 
-            @staticmethod
-            def backward(ctx, grad_out):
-                g = grad_out.detach().cpu().numpy().astype(np.float64)
-                grad = _gradient(ctx.solver, ctx.S, g, None)
-                return (torch.as_tensor(grad, dtype=grad_out.dtype, device=grad_out.device),
-                        None, None, None, None)
+    class _HeatGeodesics(torch.autograd.Function):
+        @staticmethod
+        def forward(ctx, V, F_np, S_np, t, boundary):
+            Vn = V.detach().cpu().numpy().astype(np.float64)
+            solver = HeatSolver(Vn, F_np, t=t, boundary=boundary)
+            D = solver.distances(S_np)
+            ctx.solver, ctx.S = solver, S_np
+            return torch.as_tensor(D, dtype=V.dtype, device=V.device)
 
-        _TORCH_FN = _HeatGeodesics
-    return _TORCH_FN
+        @staticmethod
+        def backward(ctx, grad_out):
+            g = grad_out.detach().cpu().numpy().astype(np.float64)
+            grad = _gradient(ctx.solver, ctx.S, g, None)
+            return (torch.as_tensor(grad, dtype=grad_out.dtype, device=grad_out.device),
+                    None, None, None, None)
+
+    return _HeatGeodesics
 
 
 def heat_geodesics_torch(V, F, sources, *, t: float | None = None, boundary: str = "neumann"):

@@ -36,6 +36,7 @@ from scipy.sparse.csgraph import connected_components as _graph_components
 
 from .conformal import spd_factor
 from ..kernels.sparse_smacof import SPARSE_SMACOF_DEFAULT, PairCSR, SparseGuttmanOperator, SparseSmacofTuning
+from ..kernels.sparse_smacof import check_points
 
 __all__ = ["LaplacianSolver", "SparseSmacofResult", "sparse_smacof", "sparse_guttman_step", "weight_laplacian"]
 
@@ -121,14 +122,7 @@ class SparseSmacofResult:
 
 
 def _check_start(X0, n):
-    X0 = np.asarray(X0)
-    if X0.shape != (n, 3):
-        raise ValueError(f"X0 must be ({n}, 3), got shape {X0.shape}")
-    if X0.dtype.kind not in "fiu" or X0.dtype == np.bool_:
-        raise ValueError(f"X0 must be real, got dtype {X0.dtype}")
-    if not np.all(np.isfinite(X0)):
-        raise ValueError("X0 contains NaN/inf")
-    return np.array(X0, dtype=np.float64)
+    return np.array(check_points(X0, n, "X0"), dtype=np.float64)
 
 
 def _stress1(csr: PairCSR, X: np.ndarray, stress: float) -> float:

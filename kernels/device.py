@@ -186,30 +186,33 @@ _INCLUDE = re.compile(r'^#include "([A-Za-z0-9_.]+)"[ \t]*$', re.M)
 
 
 @functools.lru_cache(maxsize=None)
-def _opencl_program_cached(index: int, filename: str, defines: tuple):
+def _opencl_program_cached(index: int, filename: str, defines: tuple, directory: Path):
     import pyopencl as cl
 
     ctx, _, dev = opencl_context(index)
-    path = _CL_DIR / filename
+    path = directory / filename
     if not path.is_file():
         raise FileNotFoundError(f"OpenCL source {path} not found")
     header = "".join(f"#define {k} {v}\n" for k, v in defines)
     # ``#include "x.h"`` lines are replaced by kernels/cl/x.h, so the program text (and with it
     # pyopencl's binary cache key) holds every shared piece it uses
-    src = header + _INCLUDE.sub(lambda m: (_CL_DIR / m.group(1)).read_text(), path.read_text())
+    src = header + _INCLUDE.sub(lambda m: (directory / m.group(1)).read_text(), path.read_text())
     try:
         return cl.Program(ctx, src).build(options=["-cl-std=CL1.2"])
     except cl.RuntimeError as exc:  # keep the build log: it is the only useful part
         raise RuntimeError(f"building {filename} for {dev.name} failed:\n{exc}") from exc
 
 
-def opencl_program(index: int, filename: str, **defines):
+def opencl_program(index: int, filename: str, *, directory: str | Path | None = None, **defines):
     """Build (once) the ``kernels/cl/<filename>`` source with ``#define``s prepended.
 
     ``opencl_program(0, "geodesic.cl", REAL="float")`` prepends
-    ``#define REAL float``.  Programs are cached per (device, file, defines).
+    ``#define REAL float``.  ``directory`` reads the source and its includes
+    from another folder instead of ``kernels/cl``.  Programs are cached per
+    (device, file, defines, folder).
     """
-    return _opencl_program_cached(index, filename, tuple(sorted(defines.items())))
+    folder = _CL_DIR if directory is None else Path(directory).resolve()
+    return _opencl_program_cached(index, filename, tuple(sorted(defines.items())), folder)
 
 
 def opencl_has_fp64(index: int = 0) -> bool:

@@ -162,6 +162,15 @@ def _project_kernel(
 
 
 @wp.func
+def _canonical_edge(xa: float, ya: float, xb: float, yb: float):
+    # the edge a -> b with its endpoints in canonical order (smaller column, then smaller row
+    # first), and o = +1 when that order is a -> b, -1 when it is b -> a
+    if xb < xa or (xb == xa and yb < ya):
+        return xb, yb, xa, ya, -1.0
+    return xa, ya, xb, yb, 1.0
+
+
+@wp.func
 def _raster_triangle(
     P: wp.array2d(dtype=wp.vec3),
     F: wp.array(dtype=wp.vec3i),
@@ -198,42 +207,11 @@ def _raster_triangle(
     if cmin > cmax or rmin > rmax:
         return
 
-    # canonical endpoint order per edge (smaller column, then smaller row first);
-    # o = +1 when the canonical order follows the triangle's order
+    # canonical endpoint order per edge; o = +1 when it follows the triangle's order
     # edge A: p1 -> p2 (opposite p0), edge B: p2 -> p0, edge C: p0 -> p1
-    ax0 = x1
-    ay0 = y1
-    ax1 = x2
-    ay1 = y2
-    oA = 1.0
-    if x2 < x1 or (x2 == x1 and y2 < y1):
-        ax0 = x2
-        ay0 = y2
-        ax1 = x1
-        ay1 = y1
-        oA = -1.0
-    bx0 = x2
-    by0 = y2
-    bx1 = x0
-    by1 = y0
-    oB = 1.0
-    if x0 < x2 or (x0 == x2 and y0 < y2):
-        bx0 = x0
-        by0 = y0
-        bx1 = x2
-        by1 = y2
-        oB = -1.0
-    cx0 = x0
-    cy0 = y0
-    cx1 = x1
-    cy1 = y1
-    oC = 1.0
-    if x1 < x0 or (x1 == x0 and y1 < y0):
-        cx0 = x1
-        cy0 = y1
-        cx1 = x0
-        cy1 = y0
-        oC = -1.0
+    ax0, ay0, ax1, ay1, oA = _canonical_edge(x1, y1, x2, y2)
+    bx0, by0, bx1, by1, oB = _canonical_edge(x2, y2, x0, y0)
+    cx0, cy0, cx1, cy1, oC = _canonical_edge(x0, y0, x1, y1)
     tA = _tie_sign(ax0, ay0, ax1, ay1)
     tB = _tie_sign(bx0, by0, bx1, by1)
     tC = _tie_sign(cx0, cy0, cx1, cy1)

@@ -305,15 +305,24 @@ def _cl_kernel(index: int):
     return cl.Kernel(opencl_program(index, "sparse_smacof.cl"), "guttman_pairs")
 
 
-def _check_X(X, n: int) -> np.ndarray:
+def check_points(X, n: int, name: str = "X") -> np.ndarray:
+    """``X`` as an array after checking it is an ``(n, 3)`` real, finite configuration.
+
+    Raises a ``ValueError`` that names ``name`` otherwise.  The dtype is left
+    as given: callers convert (float32 for the kernels, float64 on the host).
+    """
     X = np.asarray(X)
     if X.shape != (n, 3):
-        raise ValueError(f"X must be ({n}, 3), got shape {X.shape}")
+        raise ValueError(f"{name} must be ({n}, 3), got shape {X.shape}")
     if X.dtype.kind not in "fiu" or X.dtype == np.bool_:
-        raise ValueError(f"X must be real, got dtype {X.dtype}")
+        raise ValueError(f"{name} must be real, got dtype {X.dtype}")
     if not np.all(np.isfinite(X)):
-        raise ValueError("X contains NaN/inf")
-    return np.ascontiguousarray(X, dtype=np.float32)
+        raise ValueError(f"{name} contains NaN/inf")
+    return X
+
+
+def _check_X(X, n: int) -> np.ndarray:
+    return np.ascontiguousarray(check_points(X, n), dtype=np.float32)
 
 
 class SparseGuttmanOperator:

@@ -6,6 +6,7 @@
 * :func:`flat_mesh`, :func:`jittered_grid` -- a Delaunay triangulation of planar points;
 * :func:`obtuse_strip_mesh` -- a strip of obtuse triangles (apex about 136 degrees);
 * :func:`two_spheres` -- two disjoint icospheres (disconnected meshes);
+* :func:`bumpy` -- a smooth chiral blob (pose normalisation and retrieval cases);
 * ``OCTA_V``, ``OCTA_F`` -- the octahedron (the smallest closed manifold used in I/O tests).
 """
 
@@ -18,7 +19,7 @@ from canonforms.canon import Mesh
 from canonforms.canon.meshops import icosphere
 
 __all__ = ["OCTA_V", "OCTA_F", "icosphere", "bent_tube", "grid", "flat_mesh", "jittered_grid",
-           "obtuse_strip_mesh", "two_spheres"]
+           "obtuse_strip_mesh", "two_spheres", "bumpy"]
 
 OCTA_V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 OCTA_F = np.array(
@@ -114,3 +115,17 @@ def two_spheres():
     V2 = np.r_[V, V + [5.0, 0.0, 0.0]]
     F2 = np.r_[F, F + len(V)]
     return V, F, V2, F2
+
+
+def bumpy(seed, sub=3, axes=(1.0, 0.8, 0.6)) -> Mesh:
+    """A smooth asymmetric (chiral) blob: trimesh's icosphere with five random Gaussian bumps, stretched."""
+    import trimesh
+
+    ico = trimesh.creation.icosphere(sub)
+    V, F = np.asarray(ico.vertices), np.asarray(ico.faces)
+    rng = np.random.default_rng(seed)
+    C = rng.normal(size=(5, 3))
+    C /= np.linalg.norm(C, axis=1, keepdims=True)
+    a = rng.uniform(0.25, 0.6, 5)
+    r = 1 + (a * np.exp(-((V[:, None] - C[None]) ** 2).sum(-1) / (2 * 0.3**2))).sum(1)
+    return Mesh(V * r[:, None] * np.asarray(axes), F, name=f"bumpy{seed}")

@@ -14,6 +14,7 @@ from canonforms.retrieval.cmbof import mirror_permutations
 from canonforms.retrieval.features import Codebook, depth_to_uint8, sift_descriptors
 from canonforms.retrieval.views import rotation_permutations, symmetry_permutations
 from conftest import BACKENDS
+from meshes import bumpy
 
 #: host-side references run on the first test backend (the GPU box's Warp has no CPU compiler)
 HOST = BACKENDS[0]
@@ -21,21 +22,9 @@ HOST = BACKENDS[0]
 RES, WORDS = 128, 64  # small settings: the full ones (256, 1500) are exercised by the bench
 
 
-def _bumpy(seed, sub=3, axes=(1.0, 0.8, 0.6)) -> Mesh:
-    """A smooth asymmetric (chiral) blob: a sphere with five random Gaussian bumps, stretched."""
-    ico = trimesh.creation.icosphere(sub)
-    V, F = np.asarray(ico.vertices), np.asarray(ico.faces)
-    rng = np.random.default_rng(seed)
-    C = rng.normal(size=(5, 3))
-    C /= np.linalg.norm(C, axis=1, keepdims=True)
-    a = rng.uniform(0.25, 0.6, 5)
-    r = 1 + (a * np.exp(-((V[:, None] - C[None]) ** 2).sum(-1) / (2 * 0.3**2))).sum(1)
-    return Mesh(V * r[:, None] * np.asarray(axes), F, name=f"bumpy{seed}")
-
-
 @pytest.fixture(scope="module")
 def shapes():
-    base = [_bumpy(s) for s in range(4)]
+    base = [bumpy(s) for s in range(4)]
     Q = Rotation.random(random_state=3).as_matrix()
     moved = Mesh(2.5 * base[0].V @ Q.T + [3.0, -1.0, 2.0], base[0].F, name="moved")
     mirrored = Mesh((base[0].V * [-1, 1, 1]) @ Q.T - [0.5, 0.0, 1.0], base[0].F[:, ::-1], name="mirrored")
@@ -63,7 +52,7 @@ def _view_depth(res=96):
     from canonforms.kernels.raster import render_depth
     from canonforms.retrieval.pose import normalise
 
-    m = normalise(_bumpy(1, sub=2))[0]
+    m = normalise(bumpy(1, sub=2))[0]
     return render_depth(m.V, m.F, [[0.3, 0.5, 0.8]], resolution=res, device=HOST)[0]
 
 
@@ -290,7 +279,7 @@ def test_mirror_permutation_matches_opencv_on_first_octave():
     from canonforms.retrieval.pose import normalise
     from canonforms.retrieval.views import view_directions
 
-    m = normalise(_bumpy(2))[0]
+    m = normalise(bumpy(2))[0]
     imgs = depth_to_uint8(render_depth(m.V, m.F, view_directions()[:30], resolution=256, device=HOST))
     sift = cv2.SIFT_create()
     n_first, close, first_d = 0, [], None

@@ -51,16 +51,15 @@ def test_follows_warp_data():
         assert dev.resolve_device(None, like=a).name == "cpu"
 
 
-def test_opencl_program_defines(tmp_path, monkeypatch):
+def test_opencl_program_defines(tmp_path):
     import numpy as np
     import pyopencl as cl
 
-    monkeypatch.setattr(dev, "_CL_DIR", tmp_path)
     (tmp_path / "t.cl").write_text(
         "__kernel void fill(__global float* a) { a[get_global_id(0)] = VALUE; }\n"
     )
     ctx, q, _ = dev.opencl_context(0)
-    prg = dev.opencl_program(0, "t.cl", VALUE="2.5f")
+    prg = dev.opencl_program(0, "t.cl", directory=tmp_path, VALUE="2.5f")
     out = np.zeros(7, np.float32)
     buf = cl.Buffer(ctx, cl.mem_flags.WRITE_ONLY, out.nbytes)
     prg.fill(q, (7,), None, buf)

@@ -121,12 +121,18 @@ def test_all_pairs_symmetrised_by_mean():
     np.testing.assert_allclose(D32, D, rtol=1e-6, atol=1e-6)
 
 
-def test_symmetrize_tiles():
+@pytest.mark.parametrize("how", ["mean", "min"])
+def test_symmetrize_tiles(how):
+    from canonforms.kernels._symmetrize import symmetrize_inplace
+
     rng = np.random.default_rng(3)
     A = rng.random((37, 37))
     B = A.copy()
-    heat._symmetrize_inplace(B, block=8)  # 37 = 4 * 8 + 5: tiles straddle the edge
-    np.testing.assert_allclose(B, 0.5 * (A + A.T), rtol=0, atol=1e-15)
+    symmetrize_inplace(B, how, tile=8)  # 37 = 4 * 8 + 5: tiles straddle the edge
+    want = 0.5 * (A + A.T) if how == "mean" else np.minimum(A, A.T)
+    np.testing.assert_array_equal(B, want)
+    with pytest.raises(ValueError, match="how"):
+        symmetrize_inplace(B, "max")
 
 
 def test_disconnected_mesh_inf_between_components():

@@ -8,7 +8,7 @@ import pytest
 from canonforms.retrieval import CMBOF
 from canonforms.retrieval.features import order_free_rows
 from conftest import BACKENDS
-from test_cmbof import _bumpy
+from meshes import bumpy
 
 
 def test_order_free_rows_is_a_permutation_independent_of_order(rng):
@@ -26,7 +26,7 @@ def test_order_free_rows_is_a_permutation_independent_of_order(rng):
 
 @pytest.mark.parametrize("codebook", ["random", "kmeans"])
 def test_cmbof_shuffled_inputs_permute_the_distance_matrix(codebook):
-    shapes = [_bumpy(s, sub=2) for s in range(4)]
+    shapes = [bumpy(s, sub=2) for s in range(4)]
     kw = dict(resolution=64, n_words=16, pose="pca", codebook=codebook, progress=False, device=BACKENDS[0])
     D = CMBOF(**kw).distance_matrix(shapes)
     perm = np.array([2, 0, 3, 1])
@@ -35,7 +35,7 @@ def test_cmbof_shuffled_inputs_permute_the_distance_matrix(codebook):
 
 
 def test_cmbof_n_codebooks():
-    shapes = [_bumpy(s, sub=2) for s in range(3)]
+    shapes = [bumpy(s, sub=2) for s in range(3)]
     kw = dict(resolution=64, n_words=16, pose="pca", progress=False, device=BACKENDS[0])
     D = CMBOF(**kw).distance_matrix(shapes)
     cm = CMBOF(n_codebooks=3, **kw)

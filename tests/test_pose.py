@@ -20,22 +20,12 @@ from canonforms.retrieval.pose import (
     surface_moments,
     view_coverage,
 )
+from meshes import bumpy
 
 
 def _ico(sub=3):
     ico = trimesh.creation.icosphere(sub)
     return np.asarray(ico.vertices), np.asarray(ico.faces)
-
-
-def _bumpy(seed, sub=3, axes=(1.0, 0.8, 0.6)) -> Mesh:
-    """A smooth asymmetric (chiral) blob: a sphere with five random Gaussian bumps, stretched."""
-    V, F = _ico(sub)
-    rng = np.random.default_rng(seed)
-    C = rng.normal(size=(5, 3))
-    C /= np.linalg.norm(C, axis=1, keepdims=True)
-    a = rng.uniform(0.25, 0.6, 5)
-    r = 1 + (a * np.exp(-((V[:, None] - C[None]) ** 2).sum(-1) / (2 * 0.3**2))).sum(1)
-    return Mesh(V * r[:, None] * np.asarray(axes), F, name=f"bumpy{seed}")
 
 
 def _box(dims=(1.0, 0.6, 0.3)):
@@ -57,7 +47,7 @@ def _monte_carlo_surface(V, F, n, rng):
 
 
 def test_surface_moments_match_monte_carlo(rng):
-    m = _bumpy(3, sub=2)
+    m = bumpy(3, sub=2)
     V = m.V + [0.3, -0.2, 0.1]
     X = _monte_carlo_surface(V, m.F, 400_000, rng)
     np.testing.assert_allclose(surface_centroid(V, m.F), X.mean(0), atol=3e-3)
@@ -75,7 +65,7 @@ def test_unit_sphere_moments_analytic():
 
 
 def test_normalise_centroid_and_radius():
-    m = _bumpy(1)
+    m = bumpy(1)
     moved = Mesh(3.7 * m.V + [5, -2, 1], m.F)
     out, c, s = normalise(moved)
     np.testing.assert_allclose(surface_centroid(out.V, out.F), 0, atol=1e-12)
@@ -100,7 +90,7 @@ def test_pca_axes_of_ellipsoid(rng):
 
 
 def test_pca_signs_from_third_moment():
-    m = _bumpy(4)
+    m = bumpy(4)
     X = normalise(m)[0].V
     R = pca_rotation(X, m.F)
     _, m3 = surface_moments(X, m.F)
@@ -110,7 +100,7 @@ def test_pca_signs_from_third_moment():
 
 @pytest.mark.parametrize("method", ["pca", "rectilinearity", "auto"])
 def test_pose_is_invariant_to_rigid_motion_and_scale(method):
-    m = _bumpy(2)
+    m = bumpy(2)
     Q = Rotation.random(random_state=5).as_matrix()
     moved = Mesh(2.5 * m.V @ Q.T + [3, -1, 2], m.F)
     a, pa = pose_normalise(m, method=method, resolution=48)
@@ -122,20 +112,13 @@ def test_pose_is_invariant_to_rigid_motion_and_scale(method):
     assert abs(np.linalg.norm(b.V, axis=1).max() - 1) < 1e-12
 
 
-def test_pca_pose_of_mirror_is_mirrored():
-    m = _bumpy(6)
+@pytest.mark.parametrize("method, atol", [("pca", 1e-9), ("rectilinearity", 1e-5)])
+def test_pose_of_mirror_is_mirrored(method, atol):
+    m = bumpy(6)
     mir = Mesh(m.V * [-1, 1, 1], m.F[:, ::-1])
-    a, _ = pose_normalise(m, method="pca")
-    b, _ = pose_normalise(mir, method="pca")
-    np.testing.assert_allclose(b.V, a.V * [1, 1, -1], atol=1e-9)
-
-
-def test_rectilinearity_pose_of_mirror_is_mirrored():
-    m = _bumpy(6)
-    mir = Mesh(m.V * [-1, 1, 1], m.F[:, ::-1])
-    a, _ = pose_normalise(m, method="rectilinearity")
-    b, _ = pose_normalise(mir, method="rectilinearity")
-    np.testing.assert_allclose(b.V, a.V * [1, 1, -1], atol=1e-5)
+    a, _ = pose_normalise(m, method=method)
+    b, _ = pose_normalise(mir, method=method)
+    np.testing.assert_allclose(b.V, a.V * [1, 1, -1], atol=atol)
 
 
 def test_rectilinearity_aligns_a_rotated_box():
@@ -158,7 +141,7 @@ def test_rectilinearity_aligns_a_rotated_box():
 
 
 def test_projected_area_batch_and_bounds(rng):
-    m = _bumpy(0, sub=2)
+    m = bumpy(0, sub=2)
     Rs = Rotation.random(7, random_state=1).as_matrix()
     batch = projected_area(m.V, m.F, Rs)
     np.testing.assert_allclose(batch, [projected_area(m.V, m.F, R) for R in Rs], rtol=1e-12)
@@ -167,7 +150,7 @@ def test_projected_area_batch_and_bounds(rng):
 
 
 def test_auto_keeps_lower_coverage():
-    m = _bumpy(8)
+    m = bumpy(8)
     posed, pose = pose_normalise(m, method="auto", resolution=48)
     assert set(pose.coverage) == {"pca", "rectilinearity"}
     best = min(pose.coverage.values())
@@ -192,7 +175,7 @@ def test_bad_input():
     with pytest.raises(ValueError, match="one point"):
         normalise(m)
     with pytest.raises(ValueError, match="pose method"):
-        pose_normalise(_bumpy(0, sub=1), method="svd")
+        pose_normalise(bumpy(0, sub=1), method="svd")
     with pytest.raises(ValueError, match="faces"):
         pca_rotation(np.zeros((4, 3)), np.zeros((0, 3), int))
     with pytest.raises(ValueError, match="rotation"):
@@ -201,7 +184,7 @@ def test_bad_input():
 
 
 def test_batched_view_coverage_matches_single_renders():
-    m = _bumpy(9)
+    m = bumpy(9)
     X = normalise(m)[0].V
     Rs = Rotation.random(4, random_state=2).as_matrix()
     batch = view_coverage(X, m.F, resolution=48, rotations=Rs)
@@ -215,7 +198,7 @@ def test_batched_view_coverage_matches_single_renders():
 
 def test_rectilinearity_search_is_not_worse_than_dense_sampling():
     """The coarse-to-fine search reaches a lower projected area than 20k random rotations."""
-    m = _bumpy(10, sub=2)
+    m = bumpy(10, sub=2)
     X = normalise(m)[0].V
     R = rectilinearity_rotation(X, m.F, start=pca_rotation(X, m.F))
     dense = projected_area(X, m.F, Rotation.random(20000, random_state=0).as_matrix())

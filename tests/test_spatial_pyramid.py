@@ -12,7 +12,7 @@ from canonforms.kernels.histmatch import intersection_matrix, intersection_matri
 from canonforms.retrieval import SpatialPyramid3D
 from canonforms.retrieval.spatial_pyramid import pyramid_weights
 from conftest import BACKENDS
-from test_cmbof import _bumpy
+from meshes import bumpy as _bumpy
 
 #: small settings (64^3 grid, three octaves); the defaults (256^3) run in the bench.  The
 #: framework tests run on the first backend (the GPU box's Warp has no CPU compiler).

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..device import opencl_program, warp
-from .update import BIG_W, corner_at, heap_sift_down, heap_sift_up
+from .update import BIG_W, corner_at, heap_place, heap_sift_down, heap_sift_up
 
 __all__ = ["march_kernel", "MarchRunner"]
 
@@ -46,8 +46,7 @@ def march_kernel(
         v = src_idx[s]
         if pos[r, v] < 0:
             D[r, v] = 0.0
-            heap[r, size] = v
-            pos[r, v] = size
+            heap_place(heap, pos, r, size, v)
             heap_sift_up(D, heap, pos, r, size)
             size += 1
     pops = int(0)

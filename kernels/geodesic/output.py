@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._symmetrize import symmetrize_inplace
 from ..device import warp
 from .update import BIG, HALF_BIG_W
 
@@ -218,7 +219,7 @@ def propagate_all_pairs(prop: Propagator, *, tri: bool = True, symmetric: bool =
         for j in range(0, n, b):
             propagate(prop, np.arange(j, min(j + b, n)), tri=tri, out=res[j:j + b], dtype=dt)
         if symmetric:
-            _symmetrize_min_inplace(res)
+            symmetrize_inplace(res, "min")
         return res
     pre = None
     if out == "numpy" and host_out is None and not prop.dev.is_cpu:
@@ -253,14 +254,3 @@ def _all_pairs_device(prop: Propagator, tri: bool, symmetric: bool, b: int, dt: 
         if symmetric:
             wp.launch(symmin_kernel, dim=(n, n), device=prop.dev.name, inputs=[res])
     return res
-
-
-def _symmetrize_min_inplace(D: np.ndarray, block: int = 1024) -> None:
-    """``D <- minimum(D, D^T)`` tile by tile, without an (n, n) temporary."""
-    n = D.shape[0]
-    for i in range(0, n, block):
-        for j in range(i, n, block):
-            a = D[i:i + block, j:j + block]
-            m = np.minimum(a, D[j:j + block, i:i + block].T)
-            D[i:i + block, j:j + block] = m
-            D[j:j + block, i:i + block] = m.T

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from ..device import warp
 
-__all__ = ["BIG", "TICKS_PER_SWEEP", "corner_value", "corner_at", "heap_less", "heap_sift_up",
+__all__ = ["BIG", "TICKS_PER_SWEEP", "corner_value", "corner_at", "heap_less", "heap_place", "heap_sift_up",
            "heap_sift_down"]
 
 wp = warp()
@@ -90,6 +90,13 @@ def heap_less(D: wp.array2d(dtype=float), r: int, u: int, w: int) -> bool:
 
 
 @wp.func
+def heap_place(heap: wp.array2d(dtype=wp.int32), pos: wp.array2d(dtype=wp.int32), r: int, i: int, v: int):
+    # vertex v at slot i of row r's heap, and its position recorded
+    heap[r, i] = v
+    pos[r, v] = i
+
+
+@wp.func
 def heap_sift_up(D: wp.array2d(dtype=float), heap: wp.array2d(dtype=wp.int32),
                  pos: wp.array2d(dtype=wp.int32), r: int, i0: int):
     i = i0
@@ -98,13 +105,11 @@ def heap_sift_up(D: wp.array2d(dtype=float), heap: wp.array2d(dtype=wp.int32),
         p = (i - 1) // 2
         q = heap[r, p]
         if heap_less(D, r, v, q):
-            heap[r, i] = q
-            pos[r, q] = i
+            heap_place(heap, pos, r, i, q)
             i = p
         else:
             break
-    heap[r, i] = v
-    pos[r, v] = i
+    heap_place(heap, pos, r, i, v)
 
 
 @wp.func
@@ -121,10 +126,8 @@ def heap_sift_down(D: wp.array2d(dtype=float), heap: wp.array2d(dtype=wp.int32),
                 ch = ch + 1
         q = heap[r, ch]
         if heap_less(D, r, q, v):
-            heap[r, i] = q
-            pos[r, q] = i
+            heap_place(heap, pos, r, i, q)
             i = ch
         else:
             break
-    heap[r, i] = v
-    pos[r, v] = i
+    heap_place(heap, pos, r, i, v)

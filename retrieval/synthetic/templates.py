@@ -283,20 +283,29 @@ def _hand():
     return t
 
 
+def _radial_arms(t, angles, rings, root_deg, arm_deg):
+    """One chain of ball joints from ``"body"`` a direction ``phi`` in ``angles``.
+
+    Ring ``(rho, z, r)`` of a chain sits at ``(rho cos phi, rho sin phi, z)``
+    with radius ``r``; the first ring is part of the torso and swings up to
+    ``root_deg``, the others are the arm and swing up to ``arm_deg``.
+    """
+    for k, phi in enumerate(angles):
+        c, s = np.cos(phi), np.sin(phi)
+        prev = "body"
+        for i, (rho, z, r) in enumerate(rings):
+            name = f"a{k}_{i}"
+            limit = _ball(root_deg) if i == 0 else _ball(arm_deg)
+            t.joint(name, prev, (rho * c, rho * s, z), r, "arm" if i else "torso", limit)
+            prev = name
+
+
 def _octopus():
     t = _Template()
     t.joint("body", None, (0, 0, 0.4), 0.15, "torso")
     t.ellipsoid("body", (0, 0, 0.58), (0.17, 0.17, 0.25))
     rings = [(0.13, 0.3, 0.065), (0.3, 0.22, 0.05), (0.48, 0.15, 0.04), (0.66, 0.1, 0.03), (0.82, 0.07, 0.02)]
-    for k in range(8):
-        phi = 2 * np.pi * (k + 0.5) / 8
-        c, s = np.cos(phi), np.sin(phi)
-        prev = "body"
-        for i, (rho, z, r) in enumerate(rings):
-            name = f"a{k}_{i}"
-            limit = _ball(40) if i == 0 else _ball(30)
-            t.joint(name, prev, (rho * c, rho * s, z), r, "arm" if i else "torso", limit)
-            prev = name
+    _radial_arms(t, [2 * np.pi * (k + 0.5) / 8 for k in range(8)], rings, 40, 30)
     return t
 
 
@@ -305,15 +314,7 @@ def _starfish():
     t.joint("body", None, (0, 0, 0.07), 0.08, "torso")
     t.ellipsoid("body", (0, 0, 0.07), (0.16, 0.16, 0.07))
     rings = [(0.1, 0.07, 0.075), (0.28, 0.065, 0.062), (0.45, 0.06, 0.048), (0.6, 0.055, 0.034), (0.72, 0.05, 0.02)]
-    for k in range(5):
-        phi = 2 * np.pi * k / 5 + np.pi / 2
-        c, s = np.cos(phi), np.sin(phi)
-        prev = "body"
-        for i, (rho, z, r) in enumerate(rings):
-            name = f"a{k}_{i}"
-            limit = _ball(35) if i == 0 else _ball(35)
-            t.joint(name, prev, (rho * c, rho * s, z), r, "arm" if i else "torso", limit)
-            prev = name
+    _radial_arms(t, [2 * np.pi * k / 5 + np.pi / 2 for k in range(5)], rings, 35, 35)
     return t
 
 
