@@ -69,11 +69,9 @@ def spd_factor(A: sp.spmatrix):
 
     Column approximate-minimum-degree ordering (COLAMD) and diagonal pivots
     (``diag_pivot_thresh=0``, symmetric mode): a positive-definite matrix
-    needs no row interchanges.  On mesh Laplacians COLAMD's factor is
-    larger than minimum degree on ``A^T + A`` but is built about 3x faster at
-    40k vertices and solves faster (docs/perf_euclidean.md); SuperLU's
-    default partial pivoting is about 10x slower than either.  Returns the
-    ``scipy.sparse.linalg.SuperLU`` object (``.solve(b)``).
+    needs no row interchanges.  The ordering and pivoting measured fastest
+    to factor and to solve on mesh Laplacians (docs/perf_euclidean.md).
+    Returns the ``scipy.sparse.linalg.SuperLU`` object (``.solve(b)``).
     """
     return sla.splu(sp.csc_matrix(A), permc_spec="COLAMD", diag_pivot_thresh=0.0,
                     options={"SymmetricMode": True})

@@ -368,9 +368,8 @@ def validate_mesh(mesh_or_V, F=None, *, tol: Tolerances = TOL) -> MeshReport:
     Notes
     -----
     Cost is a few sorts of the ``3m`` half-edges and three sparse
-    connected-component passes: O(m log m), about 0.2 s for m = 82,000
-    faces on one core of the project's 2-core CPU machine.  Orientation is
-    checked on two-face edges only.
+    connected-component passes: O(m log m).  Orientation is checked on
+    two-face edges only.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components

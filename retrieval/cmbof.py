@@ -28,11 +28,9 @@ permutation of the original's 128 bins, but OpenCV's image pyramid is not
 mirror symmetric beyond its first octave (it keeps every other pixel from the
 left edge, so the mirrored image's coarser octaves sample the other phase):
 ``mirror_features="permute"`` derives the mirrored views' descriptors from
-the rendered ones at no cost, exact for first-octave features only.  Measured
-on 66 depth views of 256 x 256 (64 random words): the permuted and the
-recomputed mirrored histograms differ by 17.5 of 66 summed view distance,
-as much as the histograms of a quarter-turned image do (17.2), against 35-41
-between the histograms of different images.
+the rendered ones at no cost, exact for first-octave features only; beyond
+it the permuted histograms differ from the recomputed ones about as much as
+those of a quarter-turned image do (``docs/performance.md``).
 The distance is
 
     D48[a, b] = min(D24[a, b], min over reflections p of (M_p[a, b] + M'_p[a, b]) / 2),

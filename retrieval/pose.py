@@ -579,9 +579,7 @@ def rectilinearity_rotation(
     about 0.2 rad apart modulo the 24 equivalent rotations, so a basin
     narrower than that can be missed: unlikely for real shapes, not
     impossible.  The objective is piecewise linear with many shallow local
-    minima close to the global one (on the synthetic set the minima found by
-    this search and by the previous random-restart Nelder-Mead search differ
-    by at most 0.3% of the projected area, either way).
+    minima close to the global one.
     """
     from .views import rotation_matrices
 
