@@ -330,29 +330,38 @@ def _snake():
     return t
 
 
+def _splayed_legs(t, root, angles, base, root_radius, segments):
+    """A pair of four-joint legs from ``root`` for each angle in ``angles`` (degrees about +z).
+
+    ``base(a)`` is the leg root at angle ``a`` (radians) on the +x side and
+    ``d = (cos a, sin a, 0)`` the leg's direction; joint ``i`` of the leg is
+    ``segments[i - 1] = (reach, lift, radius, max_deg)``: a ball joint at
+    ``base + reach d + (0, 0, lift)``.  ``t.sym`` mirrors each leg to -x.
+    """
+    for k, alpha in enumerate(angles):
+        a = np.radians(alpha)
+
+        def leg(s, n, k=k, a=a):
+            d = np.array([np.cos(a), np.sin(a), 0.0])
+            b = base(a)
+            pre = f"l{k}{n}"
+            # leg root: sweeps forward/back about +z (35 deg), up/down about the second axis (25)
+            t.joint(pre + "0", root, _mx(b, s), root_radius, "torso", _swing((0, 0, 1), -35, 35, -25, 25, s),
+                    bone=False)
+            for i, (reach, lift, r, deg) in enumerate(segments, start=1):
+                t.joint(pre + str(i), pre + str(i - 1), _mx(b + reach * d + (0, 0, lift), s), r, "leg", _ball(deg))
+
+        t.sym(leg)
+
+
 def _spider():
     t = _Template()
     t.joint("ceph", None, (0, 0.1, 0.26), 0.08, "torso")
     t.ellipsoid("ceph", (0, 0.1, 0.26), (0.12, 0.14, 0.08))
     t.joint("pedicel", "ceph", (0, -0.06, 0.27), 0.045, "torso", _ball(30))
     t.ellipsoid("pedicel", (0, -0.26, 0.3), (0.15, 0.21, 0.13))
-    for k, alpha in enumerate((50, 18, -15, -48)):
-        a = np.radians(alpha)
-
-        def leg(s, n, k=k, a=a):
-            d = np.array([np.cos(a), np.sin(a), 0.0])
-            base = np.array([0.07, 0.1 + 0.1 * np.sin(a), 0.25])
-            pre = f"l{k}{n}"
-            # leg root: sweeps forward/back about +z (35 deg), up/down about the second axis (25)
-            t.joint(pre + "0", "ceph", _mx(base, s), 0.034, "torso", _swing((0, 0, 1), -35, 35, -25, 25, s),
-                    bone=False)
-            t.joint(pre + "1", pre + "0", _mx(base + 0.27 * d + (0, 0, 0.15), s), 0.03, "leg", _ball(40))
-            t.joint(pre + "2", pre + "1", _mx(base + 0.52 * d + (0, 0, 0.0), s), 0.025, "leg",
-                    _ball(40))
-            t.joint(pre + "3", pre + "2", _mx(base + 0.66 * d + (0, 0, -0.22), s), 0.019, "leg",
-                    _ball(20))
-
-        t.sym(leg)
+    _splayed_legs(t, "ceph", (50, 18, -15, -48), lambda a: np.array([0.07, 0.1 + 0.1 * np.sin(a), 0.25]), 0.034,
+                  [(0.27, 0.15, 0.03, 40), (0.52, 0.0, 0.025, 40), (0.66, -0.22, 0.019, 20)])
     return t
 
 
@@ -415,20 +424,8 @@ def _insect():
     t.joint("waist", "thorax", (0, -0.08, 0.22), 0.03, "torso", _ball(35))
     t.joint("petiole", "waist", (0, -0.16, 0.25), 0.035, "torso", _ball(25))
     t.ellipsoid("petiole", (0, -0.38, 0.27), (0.12, 0.22, 0.11))
-    for k, alpha in enumerate((60, 5, -50)):
-        a = np.radians(alpha)
-
-        def leg(s, n, k=k, a=a):
-            d = np.array([np.cos(a), np.sin(a), 0.0])
-            base = np.array([0.035, 0.12 + 0.09 * np.sin(a), 0.2])
-            pre = f"l{k}{n}"
-            t.joint(pre + "0", "thorax", _mx(base, s), 0.026, "torso", _swing((0, 0, 1), -35, 35, -25, 25, s),
-                    bone=False)
-            t.joint(pre + "1", pre + "0", _mx(base + 0.2 * d + (0, 0, 0.1), s), 0.021, "leg", _ball(40))
-            t.joint(pre + "2", pre + "1", _mx(base + 0.38 * d + (0, 0, -0.08), s), 0.018, "leg", _ball(40))
-            t.joint(pre + "3", pre + "2", _mx(base + 0.46 * d + (0, 0, -0.19), s), 0.015, "leg", _ball(20))
-
-        t.sym(leg)
+    _splayed_legs(t, "thorax", (60, 5, -50), lambda a: np.array([0.035, 0.12 + 0.09 * np.sin(a), 0.2]), 0.026,
+                  [(0.2, 0.1, 0.021, 40), (0.38, -0.08, 0.018, 40), (0.46, -0.19, 0.015, 20)])
 
     def antenna(s, n):
         t.joint("ant0" + n, "neck", _mx((0.035, 0.52, 0.31), s), 0.018, "head", _ball(40), bone=False)
