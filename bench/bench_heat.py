@@ -172,14 +172,6 @@ def bench_mesh(name, V, F, args, have_peer, have_exact):
 
 # ----------------------------------------------------------------------------- report
 
-def versions():
-    return common.versions("potpourri3d", "pygeodesic")
-
-
-def cpu_name():
-    return common.cpu_model()
-
-
 def markdown(report):
     lines = [
         "# Heat-method all-pairs geodesics: canonforms vs potpourri3d",
@@ -240,7 +232,7 @@ def main(argv=None):
     except ImportError:
         have_exact = False
 
-    print(f"device {args.device} (heat solve is host-side scipy); CPU {cpu_name()}")
+    print(f"device {args.device} (heat solve is host-side scipy); CPU {common.cpu_model()}")
     rows = []
     for size in [int(s) for s in args.sizes.split(",") if s]:
         for shape in [s for s in args.shapes.split(",") if s]:
@@ -257,10 +249,10 @@ def write_report(args, rows):
     report = {
         "date": _dt.datetime.now().isoformat(timespec="seconds"),
         "device": args.device,
-        "cpu": cpu_name(),
+        "cpu": common.cpu_model(),
         "cpu_count": os.cpu_count(),
         "repeat": args.repeat,
-        "versions": versions(),
+        "versions": common.versions("potpourri3d", "pygeodesic"),
         "rows": rows,
     }
     out = Path(args.out)

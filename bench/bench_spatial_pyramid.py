@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import cpu_model  # noqa: E402  (bench/common.py)
+import common  # noqa: E402  (bench/common.py)
+from common import cpu_model  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,13 +61,9 @@ def bumpy_mesh(n_u=150, n_v=100, seed=0):
 
 
 def timed(fn, repeats):
-    ts = []
-    out = None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        ts.append(time.perf_counter() - t0)
-    return out, ts
+    """(last result, wall times) of ``repeats`` runs (:func:`common.timed`)."""
+    t = common.timed(fn, repeats)
+    return t.out, t.times
 
 
 def fake_pyramids(sp, n, rng, keypoints=300):
