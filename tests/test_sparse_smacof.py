@@ -9,7 +9,7 @@ from canonforms.canon.mesh import unique_edges
 from canonforms.canon.meshops import icosphere
 from canonforms.canon.sparse_mds import LaplacianSolver, sparse_guttman_step, sparse_smacof, weight_laplacian
 from canonforms.kernels import resolve_device
-from canonforms.kernels.sparse_smacof import PairCSR, SparseGuttmanOperator, SparseSmacofTuning
+from canonforms.kernels.sparse_smacof import PairCSR, SparseGuttmanOperator, SparseSmacofTuning, check_points
 
 
 def problem(rng, *, two_parts=False, zero_weights=True):
@@ -165,3 +165,16 @@ def test_tuning_and_bad_input(device, rng):
         sparse_smacof(P, delta, w, X2, device=device)
     with pytest.raises(ValueError, match="solver"):
         sparse_smacof(P, delta, w, X, solver="dense", device=device)
+
+
+def test_check_points_names_the_argument():
+    X = np.zeros((4, 3), dtype=np.int32)
+    assert check_points(X, 4) is not None and check_points(X, 4).dtype == np.int32  # the dtype is the caller's
+    with pytest.raises(ValueError, match=r"^X0 must be \(4, 3\), got shape \(4, 2\)"):
+        check_points(np.zeros((4, 2)), 4, "X0")
+    with pytest.raises(ValueError, match="^X must be real, got dtype bool"):
+        check_points(np.zeros((4, 3), dtype=bool), 4)
+    with pytest.raises(ValueError, match="^X must be real, got dtype complex128"):
+        check_points(np.zeros((4, 3), dtype=complex), 4)
+    with pytest.raises(ValueError, match="^X0 contains NaN/inf"):
+        check_points(np.full((4, 3), np.nan), 4, "X0")
