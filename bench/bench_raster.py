@@ -185,12 +185,14 @@ def ours_kernels_only(V, F, B, res, device):
     Bw = wp.array(B.astype(np.float32), dtype=wp.mat33, device=device)
     P = wp.empty((B.shape[0], V.shape[0]), dtype=wp.vec3, device=device)
     depth = wp.empty((B.shape[0], res, res), dtype=wp.float32, device=device)
+    no_faces = wp.empty((1, 1, 1), dtype=wp.int32, device=device)  # face pass 0: depth only
 
     def run():
         depth.fill_(1.0)
         wp.launch(_raster._project_kernel, dim=(B.shape[0], V.shape[0]), inputs=[Vw, Bw, res, P], device=device)
         wp.launch(_raster._raster_kernel, dim=(B.shape[0], F.shape[0]),
-                  inputs=[P, Fw, res, float(_raster.DEGENERATE_AREA_PX2), 1, depth], device=device)
+                  inputs=[P, Fw, res, float(_raster.DEGENERATE_AREA_PX2), 1, depth, 0, no_faces],
+                  device=device)
         wp.synchronize_device(device)
 
     return run, depth

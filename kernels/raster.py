@@ -170,6 +170,8 @@ def _raster_triangle(
     res: int,
     min_area: float,
     depth: wp.array3d(dtype=float),
+    face_pass: int,
+    faces: wp.array3d(dtype=int),
 ):
     f = F[t]
     q0 = P[view, f[0]]
@@ -276,7 +278,12 @@ def _raster_triangle(
                 # rounding on slivers can push the interpolant past the vertices' depths
                 z = wp.clamp(z, zlo, zhi)
                 if z >= 0.0 and z <= 1.0:
-                    wp.atomic_min(depth, view, r, c, z)
+                    if face_pass == 0:
+                        wp.atomic_min(depth, view, r, c, z)
+                    elif z == depth[view, r, c]:
+                        # second pass: the same arithmetic recomputes the winning depth
+                        # bit-identically; ties go to the smallest triangle index
+                        wp.atomic_min(faces, view, r, c, t)
 
 
 @wp.kernel
@@ -287,6 +294,8 @@ def _raster_kernel(
     min_area: float,
     per_thread: int,
     depth: wp.array3d(dtype=float),
+    face_pass: int,
+    faces: wp.array3d(dtype=int),
 ):
     # per_thread = 1 on CUDA (one thread per (view, triangle)); on the CPU, where Warp
     # runs a launch on one thread, a longer loop per thread saves the per-thread cost
@@ -295,7 +304,7 @@ def _raster_kernel(
     t0 = chunk * per_thread
     t1 = wp.min(t0 + per_thread, m)
     for t in range(t0, t1):
-        _raster_triangle(P, F, view, t, res, min_area, depth)
+        _raster_triangle(P, F, view, t, res, min_area, depth, face_pass, faces)
 
 
 @wp.kernel
@@ -402,7 +411,8 @@ def _check_resolution(resolution):
     return int(resolution)
 
 
-def render_depth(V, F, directions, *, resolution=256, device=None, up=None, as_uint8=False) -> np.ndarray:
+def render_depth(V, F, directions, *, resolution=256, device=None, up=None, as_uint8=False,
+                 return_faces=False):
     """Orthographic depth images of a mesh from ``k`` directions, all in one launch.
 
     Parameters
@@ -427,6 +437,14 @@ def render_depth(V, F, directions, *, resolution=256, device=None, up=None, as_u
         :func:`canonforms.retrieval.features.depth_to_uint8` of the depth
         images (``round(255 (1 - depth))`` half to even, clipped to
         ``[1, 255]`` on the surface, background 0).
+    return_faces : bool
+        Also return, per pixel, the index of the triangle seen there (for
+        shading by its normal).  A second pass over the triangles recomputes
+        every fragment's depth with the same arithmetic and keeps the smallest
+        triangle index whose fragment equals the stored depth bit for bit, so
+        the face image is deterministic (ties between coplanar fragments go
+        to the smallest index) and consistent with the depth image: a pixel
+        has a face exactly when its depth is below 1.
 
     Returns
     -------
@@ -434,6 +452,8 @@ def render_depth(V, F, directions, *, resolution=256, device=None, up=None, as_u
         ``(1 - p . d) / 2`` of the nearest surface point, 1.0 for background;
         row 0 is the top of the image (largest ``w``), column 0 its left
         (smallest ``u``).  Conventions are in the module docstring.
+    faces : (k, resolution, resolution) int32, only with ``return_faces``
+        Index into ``F`` of the triangle seen at each pixel, -1 for background.
     """
     V, F = _check_mesh(V, F)
     res = _check_resolution(resolution)
@@ -441,13 +461,22 @@ def render_depth(V, F, directions, *, resolution=256, device=None, up=None, as_u
     dev = resolve_device(device)
     k, m = B.shape[0], F.shape[0]
     if k == 0 or m == 0:
-        return np.zeros((k, res, res), np.uint8) if as_uint8 else np.ones((k, res, res), np.float32)
+        img = np.zeros((k, res, res), np.uint8) if as_uint8 else np.ones((k, res, res), np.float32)
+        return (img, np.full((k, res, res), -1, np.int32)) if return_faces else img
     if dev.is_warp:
-        return _render_warp(V, F, B, res, dev, as_uint8=as_uint8)
-    return _render_opencl(V, F, B, res, dev, as_uint8=as_uint8)
+        return _render_warp(V, F, B, res, dev, as_uint8=as_uint8, return_faces=return_faces)
+    return _render_opencl(V, F, B, res, dev, as_uint8=as_uint8, return_faces=return_faces)
 
 
-def _render_warp(V, F, B, res: int, dev: Device, per_thread: int | None = None, as_uint8=False) -> np.ndarray:
+def _face_image(faces: np.ndarray, m: int) -> np.ndarray:
+    # the face buffer starts at m (above every index) for atomic_min; background -> -1
+    faces = faces.astype(np.int32, copy=False)
+    faces[faces >= m] = -1
+    return faces
+
+
+def _render_warp(V, F, B, res: int, dev: Device, per_thread: int | None = None, as_uint8=False,
+                 return_faces=False):
     name = dev.warp_name
     k, m = B.shape[0], F.shape[0]
     Vw = wp.array(V.astype(np.float32), dtype=wp.vec3, device=name)
@@ -459,17 +488,21 @@ def _render_warp(V, F, B, res: int, dev: Device, per_thread: int | None = None, 
     if per_thread is None:
         per_thread = m if name == "cpu" else 1
     chunks = (m + per_thread - 1) // per_thread
-    wp.launch(
-        _raster_kernel,
-        dim=(k, chunks),
-        inputs=[P, Fw, res, float(DEGENERATE_AREA_PX2), per_thread, depth],
-        device=name,
-    )
+    faces = wp.full((k, res, res) if return_faces else (1, 1, 1), m, dtype=wp.int32, device=name)
+    for face_pass in range(2 if return_faces else 1):
+        wp.launch(
+            _raster_kernel,
+            dim=(k, chunks),
+            inputs=[P, Fw, res, float(DEGENERATE_AREA_PX2), per_thread, depth, face_pass, faces],
+            device=name,
+        )
     if as_uint8:
         img = wp.empty((k, res, res), dtype=wp.uint8, device=name)
         wp.launch(_to_uint8_kernel, dim=k * res * res, inputs=[depth.flatten(), img.flatten()], device=name)
-        return img.numpy()
-    return depth.numpy()
+        out = img.numpy()
+    else:
+        out = depth.numpy()
+    return (out, _face_image(faces.numpy(), m)) if return_faces else out
 
 
 def _uint8_on_device(depth, device=None) -> np.ndarray:
@@ -502,7 +535,7 @@ def _opencl_kernel(index: int):
     return cl.Kernel(prg, "raster_depth"), cl.Kernel(prg, "depth_to_uint8")
 
 
-def _render_opencl(V, F, B, res: int, dev: Device, as_uint8=False) -> np.ndarray:
+def _render_opencl(V, F, B, res: int, dev: Device, as_uint8=False, return_faces=False):
     import pyopencl as cl
 
     ctx, queue, _ = opencl_context(dev.index)
@@ -514,17 +547,23 @@ def _render_opencl(V, F, B, res: int, dev: Device, as_uint8=False) -> np.ndarray
     Bb = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(B, np.float32))
     out = np.ones((k, res, res), np.float32)
     Db = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=out)
-    kernel(
-        queue, (m, k), None, Vb, Fb, Bb, np.int32(m), np.int32(res),
-        np.float32(DEGENERATE_AREA_PX2), Db,
-    )
+    faces = np.full((k, res, res) if return_faces else (1,), m, np.int32)
+    Sb = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=faces)
+    for face_pass in range(2 if return_faces else 1):
+        kernel(
+            queue, (m, k), None, Vb, Fb, Bb, np.int32(m), np.int32(res),
+            np.float32(DEGENERATE_AREA_PX2), Db, np.int32(face_pass), Sb,
+        )
+    if return_faces:
+        cl.enqueue_copy(queue, faces, Sb)
     if as_uint8:
         img = np.empty((k, res, res), np.uint8)
         Ib = cl.Buffer(ctx, mf.WRITE_ONLY, size=img.nbytes)
         to_uint8(queue, (img.size,), None, Db, Ib)
         cl.enqueue_copy(queue, img, Ib)
         queue.finish()
-        return img
-    cl.enqueue_copy(queue, out, Db)
-    queue.finish()
-    return out
+    else:
+        cl.enqueue_copy(queue, out, Db)
+        queue.finish()
+        img = out
+    return (img, _face_image(faces, m)) if return_faces else img

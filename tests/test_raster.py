@@ -43,8 +43,11 @@ def random_directions(rng, k):
 
 # ----------------------------------------------------------------------------- reference
 
-def raycast_reference(V, F, direction, res, up=None):
-    """float64 orthographic ray casting: depth image and ambiguous-pixel mask."""
+def raycast_reference(V, F, direction, res, up=None, faces=False):
+    """float64 orthographic ray casting: depth image and ambiguous-pixel mask.
+
+    With ``faces``, also the index of the nearest triangle hit per pixel (-1: none).
+    """
     u, w, d = view_basis(np.asarray(direction)[None], None if up is None else np.asarray(up)[None])[0]
     c = np.arange(res)
     x = -1.0 + (c + 0.5) * 2.0 / res
@@ -54,6 +57,7 @@ def raycast_reference(V, F, direction, res, up=None):
     ray = -d
     depth = np.ones(res * res)
     amb = np.zeros(res * res, bool)
+    face = np.full(res * res, -1, np.int64)
     V0, V1, V2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     E1, E2 = V1 - V0, V2 - V0
     Pv = np.cross(ray, E2)
@@ -77,8 +81,14 @@ def raycast_reference(V, F, direction, res, up=None):
         # the ray passes within AMBIGUOUS of this triangle's boundary
         amb |= ((np.abs(mn) < AMBIGUOUS) & valid).any(1)
         hit = (mn > 0) & valid
-        zz = np.where(hit, z, 1.0).min(1)
+        zh = np.where(hit, z, 1.0)
+        j = zh.argmin(1)
+        zz = zh[np.arange(len(j)), j]
+        nearer = zz < depth
+        face[nearer] = (np.arange(len(F))[sl][keep])[j[nearer]]
         depth = np.minimum(depth, zz)
+    if faces:
+        return depth.reshape(res, res), amb.reshape(res, res), face.reshape(res, res)
     return depth.reshape(res, res), amb.reshape(res, res)
 
 
@@ -316,3 +326,41 @@ def test_uint8_images_equal_host_conversion(device, rng):
     # empty mesh: all background
     e = render_depth(V, F[:0], dirs[:2], resolution=8, device=device, as_uint8=True)
     assert e.dtype == np.uint8 and not e.any()
+
+
+def test_face_ids_match_raycast_reference(device, rng):
+    """return_faces: the triangle the float64 ray caster hits first, on every unambiguous pixel."""
+    V, F = bumpy_sphere(rng, level=2)
+    dirs = np.vstack([random_directions(rng, 3), [[0.0, 0.0, 1.0]]])
+    res = 64
+    plain = render_depth(V, F, dirs, resolution=res, device=device)
+    depth, faces = render_depth(V, F, dirs, resolution=res, device=device, return_faces=True)
+    assert faces.shape == depth.shape and faces.dtype == np.int32
+    np.testing.assert_array_equal(depth, plain)  # the face pass leaves the depth alone
+    np.testing.assert_array_equal(faces >= 0, depth < 1.0)  # a face exactly where a surface is
+    assert faces.min() >= -1 and faces.max() < len(F)
+    for i, d in enumerate(dirs):
+        ref, amb, rface = raycast_reference(V, F, d, res, faces=True)
+        clear = ~amb
+        bad = clear & (faces[i] != rface)
+        assert not bad.any(), f"view {i}: face ids differ at {np.argwhere(bad)[:5].tolist()} (of {bad.sum()})"
+        assert len(np.unique(faces[i][faces[i] >= 0])) > 50  # many triangles seen, not one
+
+
+def test_face_ids_ties_and_options(device, rng):
+    """Coplanar duplicates resolve to the smallest index; works with as_uint8; empty mesh."""
+    V, F = bumpy_sphere(rng, level=1)
+    m = len(F)
+    FF = np.vstack([F[::-1], F])  # every triangle twice: index j and 2 m - 1 - j
+    d = random_directions(rng, 2)
+    depth, faces = render_depth(V, FF, d, resolution=48, device=device, return_faces=True)
+    _, single = render_depth(V, F, d, resolution=48, device=device, return_faces=True)
+    seen = faces >= 0
+    assert seen.any() and faces[seen].max() < m  # the copy with the smaller index wins every tie
+    np.testing.assert_array_equal(faces[seen], m - 1 - single[seen])
+    img, faces8 = render_depth(V, F, d, resolution=48, device=device, as_uint8=True, return_faces=True)
+    assert img.dtype == np.uint8
+    np.testing.assert_array_equal(faces8, single)
+    np.testing.assert_array_equal(img > 0, faces8 >= 0)
+    e, ef = render_depth(V, F[:0], d, resolution=8, device=device, return_faces=True)
+    assert (e == 1.0).all() and (ef == -1).all() and ef.dtype == np.int32

@@ -51,7 +51,9 @@ __kernel void raster_depth(__global const float* V,     // (n, 3)
                            const int m,
                            const int res,
                            const float min_area,
-                           __global float* depth)       // (k, res, res)
+                           __global float* depth,       // (k, res, res)
+                           const int face_pass,         // 0: depth; 1: face ids
+                           __global int* faces)         // (k, res, res) when face_pass
 {
     const int t = get_global_id(0);
     const int view = get_global_id(1);
@@ -127,7 +129,13 @@ __kernel void raster_depth(__global const float* V,     // (n, 3)
                 if (z >= 0.0f && z <= 1.0f) {
                     // +0.0f, never -0.0f: the sign bit would make the int smallest
                     if (!(z > 0.0f)) z = 0.0f;
-                    atomic_min(bits + r * res + c, as_int(z));
+                    if (face_pass == 0) {
+                        atomic_min(bits + r * res + c, as_int(z));
+                    } else if (as_int(z) == bits[r * res + c]) {
+                        // second pass: the same arithmetic recomputes the winning depth
+                        // bit-identically; ties go to the smallest triangle index
+                        atomic_min(faces + (long)view * res * res + r * res + c, t);
+                    }
                 }
             }
         }
