@@ -1,0 +1,1 @@
+"""The canonical-forms benchmark (bench/run.py), split by job."""

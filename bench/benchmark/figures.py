@@ -1,0 +1,549 @@
+"""Figures of the benchmark: the canonical-form gallery (the paper's Fig. 6), precision-recall and timing plots.
+
+gallery
+    One row a method, one column a model.  Each form is centred on its
+    area-weighted surface centroid, turned onto its principal axes
+    (:func:`canonforms.retrieval.pose.pca_rotation`: largest variance drawn
+    vertically, seen along the least-variance axis, the same rule for every
+    form so that rows are comparable), then scaled by its own bounding box to
+    fill the cell with the aspect ratio kept.  Forms are therefore shown at
+    the same size whatever their coordinate scale (GPS forms are tiny and long,
+    MDS forms have geodesic units).  The project's rasteriser
+    (:func:`canonforms.kernels.raster.render_depth` with ``return_faces``)
+    gives, per pixel, the triangle seen; the pixel is shaded by the normal
+    interpolated from the area-weighted vertex normals at that point
+    (barycentric, Phong-style), with a headlight (light at the camera,
+    two-sided Lambert ``|n . v|``) plus a small ambient term.  Rendering runs
+    at twice the cell resolution and is box-filtered down (anti-aliased
+    silhouettes).  A missing form (``None``), one with NaN or infinite
+    vertices, or one of zero extent or zero surface area (collapsed onto a
+    point or a curve) gets a hatched "failed" cell.
+pr_plot
+    Precision at the 20 recall levels 0.05, 0.10, ..., 1.00, one curve a
+    method, a band of +- one standard deviation when given (several codebook
+    seeds); 16 curves stay apart by colour, line style and marker, the legend
+    sits outside the axes.
+timing_plot
+    Seconds per model per method on a log axis: our measurement beside the
+    range the paper reports.
+
+All three write a PNG with matplotlib's Agg backend and return its path.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["gallery", "pr_plot", "timing_plot", "RECALL_LEVELS"]
+
+#: recall levels of the precision-recall curves (the PSB convention of the paper's plots)
+RECALL_LEVELS = np.round(np.arange(1, 21) * 0.05, 2)
+
+# ----------------------------------------------------------------------------- gallery look
+_SUPERSAMPLE = 2          # render at this multiple of the cell size, box-filter down
+_FILL = 0.90              # fraction of the cell spanned by the form's larger bounding-box side
+_AMBIENT = 0.18           # ambient share of the shading; the headlight gives the rest
+_BASE = np.array([0.78, 0.80, 0.86])   # surface albedo (RGB)
+_FAILED_BG = np.array([0.97, 0.91, 0.91])
+_FAILED_HATCH = np.array([0.88, 0.72, 0.72])
+_GRID = 0.85              # grey of the 1-pixel cell borders
+_DPI = 100
+_PAD = 6                  # pixels of white around the grid
+_MIN_CELL, _MAX_CELL = 16, 1024
+
+
+# ----------------------------------------------------------------------------- form -> image
+
+def _form_arrays(form):
+    """(V, F) of a form, or the reason it cannot be drawn."""
+    V = np.asarray(getattr(form, "vertices"), dtype=np.float64)
+    F = np.asarray(getattr(form, "faces"))
+    if V.ndim != 2 or V.shape[1] != 3 or V.shape[0] == 0:
+        return None, "failed"
+    if F.ndim != 2 or F.shape[1] != 3 or F.shape[0] == 0 or not np.issubdtype(F.dtype, np.integer):
+        return None, "failed"
+    if F.min() < 0 or F.max() >= V.shape[0]:
+        return None, "failed"
+    if not np.all(np.isfinite(V)):
+        return None, "failed (NaN)"
+    return (V, F.astype(np.int64)), None
+
+
+def _posed(V, F):
+    """The form in the render frame: columns (image right, image up, toward the camera).
+
+    Returns the isotropically scaled vertices (for normals), the vertices fitted
+    into the rasteriser's view volume (depth squeezed if needed, which keeps
+    visibility), or ``None`` for a zero-extent form.
+    """
+    from canonforms.retrieval.pose import pca_rotation, surface_centroid
+
+    used = np.unique(F)
+    Vu = V[used]
+    c = surface_centroid(V, F)
+    r = np.sqrt(((Vu - c) ** 2).sum(1).max())
+    if not np.isfinite(r) or r <= 0.0 or r < 1e-12 * max(1.0, np.abs(c).max()):
+        return None
+    X = (V - c) / r                                   # unit radius before the moments
+    area = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1).sum()
+    if not area > 1e-9:                               # collapsed onto a point or a curve
+        return None
+    E = pca_rotation(X, F)                            # rows: axes of decreasing variance
+    Y = X @ E.T
+    # image right = 2nd axis, image up = 1st axis, toward the camera = -3rd: a proper rotation
+    P = np.stack([Y[:, 1], Y[:, 0], -Y[:, 2]], axis=1)
+    lo, hi = P[used].min(0), P[used].max(0)
+    ext = hi - lo
+    if not ext[:2].max() > 1e-9:
+        return None
+    P = P - 0.5 * (lo + hi)
+    s = 2.0 * _FILL / ext[:2].max()
+    P *= s
+    Q = P.copy()
+    zext = ext[2] * s
+    if zext > 1.8:                                    # keep depth inside the view volume
+        Q[:, 2] *= 1.8 / zext
+    return P, Q
+
+
+def _vertex_normals(V, F):
+    N = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])   # |N| = 2 area
+    VN = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(VN, F[:, k], N)
+    return N, VN
+
+
+def _shade(P, Q, F, res, device):
+    """RGB (res, res, 3) float image and coverage mask of a posed form."""
+    from canonforms.kernels.raster import render_depth
+
+    depth, faces = render_depth(Q, F, np.array([[0.0, 0.0, 1.0]]), up=np.array([0.0, 1.0, 0.0]),
+                                resolution=res, device=device, return_faces=True)
+    faces = faces[0]
+    cov = faces >= 0
+    img = np.ones((res, res, 3))
+    if not cov.any():
+        return img, cov
+    rows, cols = np.nonzero(cov)
+    t = faces[rows, cols]
+    # pixel centres in image coordinates (render_depth's convention)
+    x = -1.0 + (cols + 0.5) * 2.0 / res
+    y = 1.0 - (rows + 0.5) * 2.0 / res
+    FN, VN = _vertex_normals(P, F)
+    tri = F[t]
+    a, b, cc = P[tri[:, 0], :2], P[tri[:, 1], :2], P[tri[:, 2], :2]
+    # barycentric coordinates of the pixel centre in the projected triangle
+    d = (b[:, 0] - a[:, 0]) * (cc[:, 1] - a[:, 1]) - (cc[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+    ok = np.abs(d) > 1e-30
+    dd = np.where(ok, d, 1.0)
+    l1 = ((x - a[:, 0]) * (cc[:, 1] - a[:, 1]) - (cc[:, 0] - a[:, 0]) * (y - a[:, 1])) / dd
+    l2 = ((b[:, 0] - a[:, 0]) * (y - a[:, 1]) - (x - a[:, 0]) * (b[:, 1] - a[:, 1])) / dd
+    l1, l2 = np.clip(l1, 0.0, 1.0), np.clip(l2, 0.0, 1.0)
+    l0 = np.clip(1.0 - l1 - l2, 0.0, 1.0)
+    n = l0[:, None] * VN[tri[:, 0]] + l1[:, None] * VN[tri[:, 1]] + l2[:, None] * VN[tri[:, 2]]
+    fn = FN[t]
+    nn = np.linalg.norm(n, axis=1)
+    fnn = np.linalg.norm(fn, axis=1)
+    # where vertex normals cancel (inconsistent winding, a fold), use the face normal
+    weak = ~ok | (nn < 1e-3 * np.maximum(np.linalg.norm(VN[tri], axis=2).max(1), 1e-300))
+    n = np.where(weak[:, None], fn, n)
+    nn = np.where(weak, fnn, nn)
+    lam = np.abs(n[:, 2]) / np.maximum(nn, 1e-300)    # headlight: light along the view direction
+    lam = np.where(nn > 0, lam, 1.0)
+    shade = _AMBIENT + (1.0 - _AMBIENT) * lam
+    img[rows, cols] = shade[:, None] * _BASE[None]
+    return img, cov
+
+
+def _cell_image(form, cell_px, device):
+    """(cell_px, cell_px, 3) RGB of one cell, and the text to print over it (failed cells)."""
+    if form is None:
+        return _failed_cell(cell_px), "failed"
+    arrays, why = _form_arrays(form)
+    if arrays is None:
+        return _failed_cell(cell_px), why
+    posed = _posed(*arrays)
+    if posed is None:
+        return _failed_cell(cell_px), "failed (zero extent)"
+    P, Q = posed
+    ss = _SUPERSAMPLE
+    img, cov = _shade(P, Q, arrays[1], cell_px * ss, device)
+    if not cov.any():
+        return _failed_cell(cell_px), "failed (zero extent)"
+    img = img.reshape(cell_px, ss, cell_px, ss, 3).mean(axis=(1, 3))
+    return img, None
+
+
+def _failed_cell(cell_px):
+    img = np.empty((cell_px, cell_px, 3))
+    img[:] = _FAILED_BG
+    r, c = np.mgrid[:cell_px, :cell_px]
+    step = max(6, cell_px // 12)
+    img[((r + c) % step) < max(1, step // 5)] = _FAILED_HATCH
+    return img
+
+
+# ----------------------------------------------------------------------------- gallery layout
+
+def _text_size(text, fontsize):
+    """Width and height in pixels of a one-line label rendered by Agg at _DPI."""
+    from matplotlib.backends.backend_agg import RendererAgg
+    from matplotlib.font_manager import FontProperties
+
+    w, h, d = RendererAgg(1, 1, _DPI).get_text_width_height_descent(
+        text, FontProperties(size=fontsize), ismath=False)
+    return w, h
+
+
+def _layout(row_labels, col_labels, cell_px):
+    """Pixel layout of the gallery PNG.
+
+    Returns a dict: ``left``/``top`` (pixels before the first cell column/row),
+    ``width``/``height`` of the PNG (``left + n_cols cell_px + pad`` by
+    ``top + n_rows cell_px + pad``), ``fontsize`` (points) and ``rotate``
+    (column labels drawn vertically when they would not fit a cell's width).
+    """
+    fs = float(np.clip(cell_px / 14.0, 6.0, 14.0))
+    rw = max(_text_size(s, fs)[0] for s in row_labels) if row_labels else 0
+    cw = [_text_size(s, fs) for s in col_labels]
+    rotate = max(w for w, _ in cw) > 0.95 * cell_px
+    left = int(math.ceil(rw)) + 2 * _PAD
+    top = int(math.ceil(max(w for w, _ in cw) if rotate else max(h for _, h in cw))) + 2 * _PAD
+    width = left + len(col_labels) * cell_px + _PAD
+    height = top + len(row_labels) * cell_px + _PAD
+    return {"left": left, "top": top, "width": width, "height": height, "fontsize": fs, "rotate": rotate}
+
+
+def _check_gallery_args(rows, col_labels, cell_px):
+    if isinstance(cell_px, (bool, np.bool_)) or not isinstance(cell_px, (int, np.integer)):
+        raise ValueError(f"cell_px must be an int, got {cell_px!r}")
+    if not _MIN_CELL <= cell_px <= _MAX_CELL:
+        raise ValueError(f"cell_px must be in {_MIN_CELL}..{_MAX_CELL}, got {cell_px}")
+    rows = list(rows) if rows is not None else []
+    if not rows:
+        raise ValueError("gallery needs at least one row (row_label, forms)")
+    labels, grid = [], []
+    for i, row in enumerate(rows):
+        if not (isinstance(row, (tuple, list)) and len(row) == 2):
+            raise ValueError(f"row {i} must be a (row_label, list of forms) pair, got {type(row).__name__}")
+        label, forms = row
+        forms = list(forms)
+        for j, f in enumerate(forms):
+            if f is not None and not (hasattr(f, "vertices") and hasattr(f, "faces")):
+                raise ValueError(f"row {label!r} column {j}: expected a Mesh or None, got {type(f).__name__}")
+        labels.append(str(label))
+        grid.append(forms)
+    n = len(grid[0])
+    if n == 0:
+        raise ValueError(f"row {labels[0]!r} has no forms; every row needs one form (or None) a column")
+    for label, forms in zip(labels, grid):
+        if len(forms) != n:
+            raise ValueError(f"row {label!r} has {len(forms)} forms, the first row {n}: rows must have equal length")
+    if col_labels is None:
+        col_labels = []
+        for j in range(n):
+            names = [getattr(g[j], "name", "") for g in grid if g[j] is not None]
+            col_labels.append(next((s for s in names if s), str(j + 1)))
+    else:
+        col_labels = [str(s) for s in col_labels]
+        if len(col_labels) != n:
+            raise ValueError(f"col_labels has {len(col_labels)} labels for {n} columns")
+    return labels, grid, col_labels
+
+
+def gallery(rows, path, *, col_labels=None, cell_px=160, device="cpu") -> Path:
+    """Shaded canonical forms, one row a method and one column a model (the paper's Fig. 6).
+
+    Parameters
+    ----------
+    rows : list of (str, list of Mesh or None)
+        Row label (the method) and one form a column; ``None`` marks a form
+        that failed.  Every row has the same number of columns.
+    path : str or Path
+        PNG to write (parent folders are created).
+    col_labels : list of str, optional
+        Column titles (the model or its class); default: the first non-empty
+        ``Mesh.name`` of each column, else the column number.
+    cell_px : int
+        Side of one cell in pixels (16..1024).
+    device : str
+        Where the rasteriser runs (``"cpu"``, ``"cuda[:i]"``, ``"opencl[:i]"``).
+
+    Returns
+    -------
+    Path
+        ``path``.  The PNG is ``left + n_cols cell_px + 6`` by
+        ``top + n_rows cell_px + 6`` pixels, ``left`` and ``top`` fitted to the
+        labels; white background, 1-pixel grey cell borders.
+
+    Raises
+    ------
+    ValueError
+        No rows, a row without forms, rows of unequal length, ``col_labels`` of
+        the wrong length, an entry that is neither a mesh nor None, a bad
+        ``cell_px``.
+
+    Notes
+    -----
+    Normalisation, pose and shading are described in the module docstring.  A
+    form's cell never depends on the other forms (each is scaled by its own
+    bounding box), so cells can be compared for shape, not for size.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from tqdm.auto import tqdm
+
+    labels, grid, col_labels = _check_gallery_args(rows, col_labels, cell_px)
+    lay = _layout(labels, col_labels, cell_px)
+    left, top = lay["left"], lay["top"]
+    canvas = np.ones((lay["height"], lay["width"], 3))
+    notes = []
+    cells = [(i, j) for i in range(len(grid)) for j in range(len(col_labels))]
+    for i, j in tqdm(cells, desc="gallery", unit="cell", leave=False, disable=len(cells) < 20):
+        img, note = _cell_image(grid[i][j], cell_px, device)
+        r0, c0 = top + i * cell_px, left + j * cell_px
+        canvas[r0:r0 + cell_px, c0:c0 + cell_px] = img
+        if note:
+            notes.append((r0 + cell_px / 2, c0 + cell_px / 2, note))
+    # cell borders
+    gh, gw = len(grid) * cell_px, len(col_labels) * cell_px
+    for i in range(len(grid) + 1):
+        r = min(top + i * cell_px, top + gh - 1) if i else top
+        canvas[r, left:left + gw] = _GRID
+    for j in range(len(col_labels) + 1):
+        c = min(left + j * cell_px, left + gw - 1) if j else left
+        canvas[top:top + gh, c] = _GRID
+
+    fig = plt.figure(figsize=(lay["width"] / _DPI, lay["height"] / _DPI), dpi=_DPI)
+    try:
+        ax = fig.add_axes([0, 0, 1, 1])
+        ax.imshow(canvas, interpolation="nearest", aspect="auto",
+                  extent=(0, lay["width"], lay["height"], 0))
+        ax.set_xlim(0, lay["width"])
+        ax.set_ylim(lay["height"], 0)
+        ax.axis("off")
+        fs = lay["fontsize"]
+        for i, s in enumerate(labels):
+            ax.text(left - _PAD, top + (i + 0.5) * cell_px, s, ha="right", va="center", fontsize=fs)
+        for j, s in enumerate(col_labels):
+            x = left + (j + 0.5) * cell_px
+            if lay["rotate"]:
+                ax.text(x, top - _PAD, s, ha="center", va="bottom", rotation=90, fontsize=fs)
+            else:
+                ax.text(x, top - _PAD, s, ha="center", va="bottom", fontsize=fs)
+        for y, x, note in notes:
+            ax.text(x, y, note.replace(" (", "\n("), ha="center", va="center", color="#8b1a1a",
+                    fontsize=fs, fontweight="bold")
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=_DPI, format="png")
+    finally:
+        plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------- precision-recall
+
+_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf",
+            "#7f7f7f", "#bcbd22", "#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd"]
+_STYLES = ["-", "--", "-.", ":"]
+_MARKERS = ["o", "s", "^", "v", "D", "P", "X", "*", "<", ">", "h", "p", "d", "8", "H", "+"]
+
+
+def _curve(label, value):
+    n = len(RECALL_LEVELS)
+    if isinstance(value, tuple):
+        if len(value) != 2:
+            raise ValueError(f"curve {label!r}: a tuple must be (mean, sd), got {len(value)} items")
+        mean, sd = (np.asarray(v, dtype=np.float64) for v in value)
+    else:
+        mean, sd = np.asarray(value, dtype=np.float64), None
+    for what, a in (("precision", mean), ("sd", sd)):
+        if a is None:
+            continue
+        if a.shape != (n,):
+            raise ValueError(f"curve {label!r}: {what} must have {n} values (recall 0.05..1), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"curve {label!r}: {what} contains NaN or inf")
+    if mean.min() < -1e-9 or mean.max() > 1 + 1e-9:
+        raise ValueError(f"curve {label!r}: precision must lie in [0, 1], got {mean.min():.3g}..{mean.max():.3g}")
+    if sd is not None and sd.min() < 0:
+        raise ValueError(f"curve {label!r}: sd must be non-negative")
+    return mean, sd
+
+
+def pr_plot(curves, path, *, title="") -> Path:
+    """Precision-recall curves of the methods under one framework on one data set.
+
+    Parameters
+    ----------
+    curves : dict
+        ``{label: precision}`` with precision a length-20 array at
+        :data:`RECALL_LEVELS`, or ``{label: (mean, sd)}`` (several codebook
+        seeds): the mean is drawn with a band of +- sd, clipped to [0, 1].
+        Up to 16 curves have unique colour/line-style/marker combinations
+        (the cycle repeats after that).
+    path : str or Path
+        PNG to write.
+    title : str
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ValueError
+        No curves, an array of the wrong length, NaN, precision outside
+        [0, 1], a negative sd.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not isinstance(curves, dict) or not curves:
+        raise ValueError("pr_plot needs a non-empty dict {label: precision or (mean, sd)}")
+    data = [(str(k), *_curve(k, v)) for k, v in curves.items()]
+    fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=_DPI)
+    try:
+        for i, (label, mean, sd) in enumerate(data):
+            colour = _COLOURS[i % len(_COLOURS)]
+            ax.plot(RECALL_LEVELS, mean, color=colour, ls=_STYLES[i % len(_STYLES)],
+                    marker=_MARKERS[i % len(_MARKERS)], markevery=(i % 3, 3), ms=4.5, lw=1.6, label=label)
+            if sd is not None and np.any(sd > 0):
+                ax.fill_between(RECALL_LEVELS, np.clip(mean - sd, 0, 1), np.clip(mean + sd, 0, 1),
+                                color=colour, alpha=0.12, lw=0)
+        ax.set_xlim(0.0, 1.02)
+        ax.set_ylim(0.0, 1.02)
+        ax.set_xlabel("recall")
+        ax.set_ylabel("precision")
+        ax.grid(True, alpha=0.3)
+        if title:
+            ax.set_title(title)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False,
+                  ncol=1 if len(data) <= 20 else 2)
+        fig.tight_layout()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=_DPI, format="png", bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------- timing
+
+def _seconds(label, v):
+    if v is None:
+        return None
+    x = float(v)
+    if math.isnan(x):
+        return None
+    if not math.isfinite(x) or x <= 0:
+        raise ValueError(f"ours[{label!r}] must be positive seconds (or None), got {v!r}")
+    return x
+
+
+def timing_plot(ours, paper, path, *, title="") -> Path:
+    """Seconds per model per method, ours beside the paper's range, on a log axis.
+
+    Parameters
+    ----------
+    ours : dict
+        ``{method_label: seconds per model}``; ``None`` or NaN (a method that
+        failed everywhere) is printed as "n/a".
+    paper : dict
+        ``{method_label: (lo, hi)}`` seconds the paper reports (``lo == hi``
+        for a single figure); drawn as a bar from ``lo`` to ``hi``.
+    path : str or Path
+        PNG to write.
+    title : str
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ValueError
+        Both dicts empty, a non-positive time, ``lo > hi``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not isinstance(ours, dict) or not isinstance(paper, dict):
+        raise ValueError("timing_plot needs dicts: ours {label: seconds}, paper {label: (lo, hi)}")
+    if not ours and not paper:
+        raise ValueError("timing_plot needs at least one method in ours or paper")
+    mine = {str(k): _seconds(k, v) for k, v in ours.items()}
+    theirs = {}
+    for k, v in paper.items():
+        try:
+            lo, hi = (float(x) for x in v)
+        except (TypeError, ValueError):
+            raise ValueError(f"paper[{k!r}] must be (lo, hi) seconds, got {v!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo <= 0 or hi <= 0:
+            raise ValueError(f"paper[{k!r}] must be positive seconds, got {v!r}")
+        if lo > hi:
+            raise ValueError(f"paper[{k!r}]: lo {lo} > hi {hi}")
+        theirs[str(k)] = (lo, hi)
+    labels = list(mine) + [k for k in theirs if k not in mine]
+    values = [x for x in mine.values() if x is not None] + [x for lh in theirs.values() for x in lh]
+    if not values:
+        raise ValueError("timing_plot: no method has a time to draw")
+    vmin, vmax = min(values), max(values)
+    lo_lim, hi_lim = 10 ** math.floor(math.log10(vmin) - 0.3), 10 ** math.ceil(math.log10(vmax) + 0.6)
+
+    n = len(labels)
+    fig, ax = plt.subplots(figsize=(7.5, 1.2 + 0.34 * n), dpi=_DPI)
+    try:
+        y = np.arange(n)
+        named = set()  # legend entries already given
+
+        def once(name):
+            if name in named:
+                return None
+            named.add(name)
+            return name
+
+        for i, k in enumerate(labels):
+            s = mine.get(k)
+            if s is not None:
+                ax.barh(i - 0.18, s - lo_lim, left=lo_lim, height=0.34, color="#3182bd", label=once("ours"))
+                ax.text(s * 1.08, i - 0.18, f"{s:.3g} s", va="center", fontsize=7)
+            elif k in mine:
+                ax.text(lo_lim * 1.15, i - 0.18, "n/a", va="center", fontsize=7, color="#8b1a1a")
+            if k in theirs:
+                lo, hi = theirs[k]
+                if hi > lo:
+                    ax.barh(i + 0.18, hi - lo, left=lo, height=0.34, color="#fdae6b", edgecolor="#e6550d",
+                            hatch="///", label=once("paper (range)"))
+                else:
+                    ax.plot([lo], [i + 0.18], marker="D", color="#e6550d", ms=6, ls="none",
+                            label=once("paper (range)"))
+        ax.set_xscale("log")
+        ax.set_xlim(lo_lim, hi_lim)
+        ax.set_yticks(y)
+        ax.set_yticklabels(labels, fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel("seconds per model (log scale)")
+        ax.grid(True, axis="x", which="major", alpha=0.3)
+        if title:
+            ax.set_title(title)
+        ax.legend(loc="lower right", fontsize=8)
+        fig.tight_layout()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=_DPI, format="png")
+    finally:
+        plt.close(fig)
+    return path
