@@ -4,9 +4,14 @@ gallery
     One row a method, one column a model.  Each form is centred on its
     area-weighted surface centroid, turned onto its principal axes
     (:func:`canonforms.retrieval.pose.pca_rotation`: largest variance drawn
-    vertically, seen along the least-variance axis, the same rule for every
-    form so that rows are comparable), then scaled by its own bounding box to
-    fill the cell with the aspect ratio kept.  Forms are therefore shown at
+    vertically with its positive third moment pointing down, seen along the
+    least-variance axis, the same rule for every form so that rows are
+    comparable), then scaled by its own bounding box to
+    fill the cell with the aspect ratio kept.  The box is that of the surface
+    area: in the image plane it spans the triangles between the 0.5% and 99.5%
+    area-weighted quantiles of their centroids, so that sub-pixel-thin spikes
+    (GPS forms have them) neither shrink the rest of the form to a few pixels
+    nor stay visible; what lies beyond is clipped at the cell's edge.  Forms are therefore shown at
     the same size whatever their coordinate scale (GPS forms are tiny and long,
     MDS forms have geodesic units).  The project's rasteriser
     (:func:`canonforms.kernels.raster.render_depth` with ``return_faces``)
@@ -45,6 +50,7 @@ RECALL_LEVELS = np.round(np.arange(1, 21) * 0.05, 2)
 # ----------------------------------------------------------------------------- gallery look
 _SUPERSAMPLE = 2          # render at this multiple of the cell size, box-filter down
 _FILL = 0.90              # fraction of the cell spanned by the form's larger bounding-box side
+_AREA_TRIM = 0.005        # surface-area share trimmed off each side of the box (thin spikes)
 _AMBIENT = 0.18           # ambient share of the shading; the headlight gives the rest
 _BASE = np.array([0.78, 0.80, 0.86])   # surface albedo (RGB)
 _FAILED_BG = np.array([0.97, 0.91, 0.91])
@@ -88,14 +94,28 @@ def _posed(V, F):
     if not np.isfinite(r) or r <= 0.0 or r < 1e-12 * max(1.0, np.abs(c).max()):
         return None
     X = (V - c) / r                                   # unit radius before the moments
-    area = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1).sum()
-    if not area > 1e-9:                               # collapsed onto a point or a curve
+    A = 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1)
+    if not A.sum() > 1e-9:                            # collapsed onto a point or a curve
         return None
     E = pca_rotation(X, F)                            # rows: axes of decreasing variance
     Y = X @ E.T
-    # image right = 2nd axis, image up = 1st axis, toward the camera = -3rd: a proper rotation
-    P = np.stack([Y[:, 1], Y[:, 0], -Y[:, 2]], axis=1)
+    # image right = 2nd axis, image down = 1st axis (pca_rotation points it along the positive
+    # third moment, the long tail: limbs up and a human's head down; flipped, humans stand),
+    # toward the camera = 3rd axis: a proper rotation
+    P = np.stack([Y[:, 1], -Y[:, 0], Y[:, 2]], axis=1)
     lo, hi = P[used].min(0), P[used].max(0)
+    # in the image plane, the box of the surface area: area-weighted quantiles of the triangle
+    # centroids, so that a few sub-pixel-thin spikes (GPS) do not shrink the visible form
+    g = P[F].mean(axis=1)
+    for k in range(2):
+        o = np.argsort(g[:, k])
+        cw = np.cumsum(A[o])
+        q = np.interp([_AREA_TRIM * cw[-1], (1.0 - _AREA_TRIM) * cw[-1]], cw, g[o, k])
+        if q[1] - q[0] > 1e-9:
+            # the box of the vertices of the triangles inside the quantiles
+            inside = (g[:, k] >= q[0]) & (g[:, k] <= q[1])
+            pk = P[F[inside], k]
+            lo[k], hi[k] = pk.min(), pk.max()
     ext = hi - lo
     if not ext[:2].max() > 1e-9:
         return None
@@ -111,52 +131,54 @@ def _posed(V, F):
 
 def _vertex_normals(V, F):
     N = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])   # |N| = 2 area
-    VN = np.zeros_like(V)
-    for k in range(3):
-        np.add.at(VN, F[:, k], N)
+    VN = np.stack([np.bincount(F.ravel(), weights=np.repeat(N[:, k], 3), minlength=len(V))
+                   for k in range(3)], axis=1)
     return N, VN
 
 
 def _shade(P, Q, F, res, device):
-    """RGB (res, res, 3) float image and coverage mask of a posed form."""
+    """Shading (res, res) float32 of a posed form (0 on the background) and its coverage mask."""
     from canonforms.kernels.raster import render_depth
 
-    depth, faces = render_depth(Q, F, np.array([[0.0, 0.0, 1.0]]), up=np.array([0.0, 1.0, 0.0]),
-                                resolution=res, device=device, return_faces=True)
+    _, faces = render_depth(Q, F, np.array([[0.0, 0.0, 1.0]]), up=np.array([0.0, 1.0, 0.0]),
+                            resolution=res, device=device, return_faces=True)
     faces = faces[0]
     cov = faces >= 0
-    img = np.ones((res, res, 3))
+    shade = np.zeros((res, res), np.float32)
     if not cov.any():
-        return img, cov
+        return shade, cov
     rows, cols = np.nonzero(cov)
     t = faces[rows, cols]
     # pixel centres in image coordinates (render_depth's convention)
-    x = -1.0 + (cols + 0.5) * 2.0 / res
-    y = 1.0 - (rows + 0.5) * 2.0 / res
+    x = (-1.0 + (cols + 0.5) * (2.0 / res)).astype(np.float32)
+    y = (1.0 - (rows + 0.5) * (2.0 / res)).astype(np.float32)
     FN, VN = _vertex_normals(P, F)
+    vnn = np.linalg.norm(VN, axis=1)
     tri = F[t]
-    a, b, cc = P[tri[:, 0], :2], P[tri[:, 1], :2], P[tri[:, 2], :2]
+    P2 = P[:, :2].astype(np.float32)
+    a, b, c = P2[tri[:, 0]], P2[tri[:, 1]], P2[tri[:, 2]]
     # barycentric coordinates of the pixel centre in the projected triangle
-    d = (b[:, 0] - a[:, 0]) * (cc[:, 1] - a[:, 1]) - (cc[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
-    ok = np.abs(d) > 1e-30
-    dd = np.where(ok, d, 1.0)
-    l1 = ((x - a[:, 0]) * (cc[:, 1] - a[:, 1]) - (cc[:, 0] - a[:, 0]) * (y - a[:, 1])) / dd
-    l2 = ((b[:, 0] - a[:, 0]) * (y - a[:, 1]) - (x - a[:, 0]) * (b[:, 1] - a[:, 1])) / dd
-    l1, l2 = np.clip(l1, 0.0, 1.0), np.clip(l2, 0.0, 1.0)
+    bx, by = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    cx, cy = c[:, 0] - a[:, 0], c[:, 1] - a[:, 1]
+    px, py = x - a[:, 0], y - a[:, 1]
+    d = bx * cy - cx * by
+    ok = np.abs(d) > 1e-20
+    dd = np.where(ok, d, np.float32(1.0))
+    l1 = np.clip((px * cy - cx * py) / dd, 0.0, 1.0)
+    l2 = np.clip((bx * py - px * by) / dd, 0.0, 1.0)
     l0 = np.clip(1.0 - l1 - l2, 0.0, 1.0)
-    n = l0[:, None] * VN[tri[:, 0]] + l1[:, None] * VN[tri[:, 1]] + l2[:, None] * VN[tri[:, 2]]
-    fn = FN[t]
-    nn = np.linalg.norm(n, axis=1)
-    fnn = np.linalg.norm(fn, axis=1)
+    VN32 = VN.astype(np.float32)
+    n = l0[:, None] * VN32[tri[:, 0]] + l1[:, None] * VN32[tri[:, 1]] + l2[:, None] * VN32[tri[:, 2]]
+    nn = np.sqrt((n * n).sum(1))
     # where vertex normals cancel (inconsistent winding, a fold), use the face normal
-    weak = ~ok | (nn < 1e-3 * np.maximum(np.linalg.norm(VN[tri], axis=2).max(1), 1e-300))
-    n = np.where(weak[:, None], fn, n)
-    nn = np.where(weak, fnn, nn)
-    lam = np.abs(n[:, 2]) / np.maximum(nn, 1e-300)    # headlight: light along the view direction
-    lam = np.where(nn > 0, lam, 1.0)
-    shade = _AMBIENT + (1.0 - _AMBIENT) * lam
-    img[rows, cols] = shade[:, None] * _BASE[None]
-    return img, cov
+    weak = ~ok | (nn < 1e-3 * vnn[tri].max(1))
+    if weak.any():
+        fn = FN[t[weak]].astype(np.float32)
+        n[weak] = fn
+        nn[weak] = np.sqrt((fn * fn).sum(1))
+    lam = np.where(nn > 0, np.abs(n[:, 2]) / np.maximum(nn, 1e-30), 1.0)  # headlight along the view
+    shade[rows, cols] = _AMBIENT + (1.0 - _AMBIENT) * lam
+    return shade, cov
 
 
 def _cell_image(form, cell_px, device):
@@ -171,11 +193,22 @@ def _cell_image(form, cell_px, device):
         return _failed_cell(cell_px), "failed (zero extent)"
     P, Q = posed
     ss = _SUPERSAMPLE
-    img, cov = _shade(P, Q, arrays[1], cell_px * ss, device)
+    shade, cov = _shade(P, Q, arrays[1], cell_px * ss, device)
     if not cov.any():
         return _failed_cell(cell_px), "failed (zero extent)"
-    img = img.reshape(cell_px, ss, cell_px, ss, 3).mean(axis=(1, 3))
-    return img, None
+    # box filter: the mean colour of the ss x ss samples (albedo x shade on the surface, white off it)
+    s = _box(shade, ss)
+    bg = 1.0 - _box(cov.astype(np.float32), ss)
+    return s[..., None] * _BASE[None, None] + bg[..., None], None
+
+
+def _box(a, ss):
+    """Mean of each ss x ss block (strided sums: much faster than a reshaped multi-axis sum)."""
+    out = np.zeros((a.shape[0] // ss, a.shape[1] // ss), np.float32)
+    for i in range(ss):
+        for j in range(ss):
+            out += a[i::ss, j::ss]
+    return out * np.float32(1.0 / (ss * ss))
 
 
 def _failed_cell(cell_px):
@@ -302,10 +335,10 @@ def gallery(rows, path, *, col_labels=None, cell_px=160, device="cpu") -> Path:
     labels, grid, col_labels = _check_gallery_args(rows, col_labels, cell_px)
     lay = _layout(labels, col_labels, cell_px)
     left, top = lay["left"], lay["top"]
-    canvas = np.ones((lay["height"], lay["width"], 3))
+    canvas = np.ones((lay["height"], lay["width"], 3), np.float32)
     notes = []
     cells = [(i, j) for i in range(len(grid)) for j in range(len(col_labels))]
-    for i, j in tqdm(cells, desc="gallery", unit="cell", leave=False, disable=len(cells) < 20):
+    for i, j in tqdm(cells, desc="gallery", unit="cell", leave=False, disable=len(cells) < 20, mininterval=1.0):
         img, note = _cell_image(grid[i][j], cell_px, device)
         r0, c0 = top + i * cell_px, left + j * cell_px
         canvas[r0:r0 + cell_px, c0:c0 + cell_px] = img
@@ -320,11 +353,13 @@ def gallery(rows, path, *, col_labels=None, cell_px=160, device="cpu") -> Path:
         c = min(left + j * cell_px, left + gw - 1) if j else left
         canvas[top:top + gh, c] = _GRID
 
+    # the labels are drawn by Agg on a transparent figure of the PNG's size and composited over
+    # the bitmap (which is never resampled)
     fig = plt.figure(figsize=(lay["width"] / _DPI, lay["height"] / _DPI), dpi=_DPI)
     try:
+        fig.patch.set_alpha(0.0)
         ax = fig.add_axes([0, 0, 1, 1])
-        ax.imshow(canvas, interpolation="nearest", aspect="auto",
-                  extent=(0, lay["width"], lay["height"], 0))
+        ax.patch.set_alpha(0.0)
         ax.set_xlim(0, lay["width"])
         ax.set_ylim(lay["height"], 0)
         ax.axis("off")
@@ -340,11 +375,19 @@ def gallery(rows, path, *, col_labels=None, cell_px=160, device="cpu") -> Path:
         for y, x, note in notes:
             ax.text(x, y, note.replace(" (", "\n("), ha="center", va="center", color="#8b1a1a",
                     fontsize=fs, fontweight="bold")
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=_DPI, format="png")
+        fig.canvas.draw()
+        text = np.asarray(fig.canvas.buffer_rgba())
     finally:
         plt.close(fig)
+    if text.shape[:2] != canvas.shape[:2]:  # figure sizes round to whole pixels
+        raise RuntimeError(f"label layer is {text.shape[:2]}, the gallery {canvas.shape[:2]}")
+    alpha = text[..., 3:4].astype(np.float32) / 255.0
+    out = canvas * (1.0 - alpha) + (text[..., :3].astype(np.float32) / 255.0) * alpha
+    from PIL import Image
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(np.rint(np.clip(out, 0.0, 1.0) * 255).astype(np.uint8), "RGB").save(path, format="PNG")
     return path
 
 
