@@ -151,6 +151,7 @@ def test_default_column_labels_and_long_labels(tmp_path):
         ([("a", [None])], {"cell_px": 4}, "cell_px"),
         ([("a", [None])], {"cell_px": 64.0}, "cell_px"),
         (["a"], {}, "pair"),
+        ([("a", 3)], {}, "forms must be a list"),
     ],
 )
 def test_gallery_bad_input(tmp_path, rows, kwargs, match):

@@ -5,15 +5,15 @@ gallery
     area-weighted surface centroid, turned onto its principal axes
     (:func:`canonforms.retrieval.pose.pca_rotation`: largest variance drawn
     vertically with its positive third moment pointing down, seen along the
-    least-variance axis, the same rule for every form so that rows are
-    comparable), then scaled by its own bounding box to
-    fill the cell with the aspect ratio kept.  The box is that of the surface
-    area: in the image plane it spans the triangles between the 0.5% and 99.5%
-    area-weighted quantiles of their centroids, so that sub-pixel-thin spikes
-    (GPS forms have them) neither shrink the rest of the form to a few pixels
-    nor stay visible; what lies beyond is clipped at the cell's edge.  Forms are therefore shown at
-    the same size whatever their coordinate scale (GPS forms are tiny and long,
-    MDS forms have geodesic units).  The project's rasteriser
+    least-variance axis; the same rule for every form, so rows compare), then
+    scaled by its own bounding box to fill the cell with the aspect ratio
+    kept.  Forms are therefore drawn at the same size whatever their
+    coordinate scale (GPS forms are tiny and long, MDS forms have geodesic
+    units).  The box is that of the surface area: in the image plane it spans
+    the triangles between the 0.5% and 99.5% area-weighted quantiles of their
+    centroids, so that sub-pixel-thin spikes (GPS forms have them) do not
+    shrink the rest of the form to a few pixels; what lies beyond is clipped
+    at the cell's edge.  The project's rasteriser
     (:func:`canonforms.kernels.raster.render_depth` with ``return_faces``)
     gives, per pixel, the triangle seen; the pixel is shaded by the normal
     interpolated from the area-weighted vertex normals at that point
@@ -190,12 +190,12 @@ def _cell_image(form, cell_px, device):
         return _failed_cell(cell_px), why
     posed = _posed(*arrays)
     if posed is None:
-        return _failed_cell(cell_px), "failed (zero extent)"
+        return _failed_cell(cell_px), "failed (degenerate)"
     P, Q = posed
     ss = _SUPERSAMPLE
     shade, cov = _shade(P, Q, arrays[1], cell_px * ss, device)
     if not cov.any():
-        return _failed_cell(cell_px), "failed (zero extent)"
+        return _failed_cell(cell_px), "failed (degenerate)"
     # box filter: the mean colour of the ss x ss samples (albedo x shade on the surface, white off it)
     s = _box(shade, ss)
     bg = 1.0 - _box(cov.astype(np.float32), ss)
@@ -264,7 +264,10 @@ def _check_gallery_args(rows, col_labels, cell_px):
         if not (isinstance(row, (tuple, list)) and len(row) == 2):
             raise ValueError(f"row {i} must be a (row_label, list of forms) pair, got {type(row).__name__}")
         label, forms = row
-        forms = list(forms)
+        try:
+            forms = list(forms)
+        except TypeError:
+            raise ValueError(f"row {label!r}: forms must be a list of Mesh or None, got {type(forms).__name__}") from None
         for j, f in enumerate(forms):
             if f is not None and not (hasattr(f, "vertices") and hasattr(f, "faces")):
                 raise ValueError(f"row {label!r} column {j}: expected a Mesh or None, got {type(f).__name__}")
@@ -582,11 +585,67 @@ def timing_plot(ours, paper, path, *, title="") -> Path:
         ax.grid(True, axis="x", which="major", alpha=0.3)
         if title:
             ax.set_title(title)
-        ax.legend(loc="lower right", fontsize=8)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
         fig.tight_layout()
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=_DPI, format="png")
+        fig.savefig(path, dpi=_DPI, format="png", bbox_inches="tight")
     finally:
         plt.close(fig)
     return path
+
+
+# ----------------------------------------------------------------------------- command line
+
+def _one_model_a_class(ds):
+    labels = np.asarray(ds.labels)
+    cols = [int(np.flatnonzero(labels == c)[0]) for c in dict.fromkeys(labels)]
+    return cols, [str(labels[i]) for i in cols]
+
+
+def _main(argv=None):
+    """``--sample PNG``: the docs gallery (one model a class of the built-in set under a few rows);
+    ``--time``: seconds (wall and CPU) of a 16-row gallery of the set's originals."""
+    import argparse
+    import tempfile
+    import time
+
+    from canonforms.canon import METHODS, canonical_form
+    from canonforms.retrieval.datasets import load_dataset
+
+    ap = argparse.ArgumentParser(description=_main.__doc__)
+    ap.add_argument("--sample", type=Path, help="write the sample gallery here")
+    ap.add_argument("--methods", default="original,classic_mds,gps,ls_mds,lian")
+    ap.add_argument("--time", action="store_true", help="time a 16 x 17 gallery")
+    ap.add_argument("--cell-px", type=int, default=120)
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args(argv)
+    ds = load_dataset("synthetic", progress=False)
+    cols, col_labels = _one_model_a_class(ds)
+    if args.sample:
+        from tqdm.auto import tqdm
+
+        rows = []
+        for key in args.methods.split(","):
+            forms = []
+            for i in tqdm(cols, desc=key, leave=False):
+                try:
+                    forms.append(canonical_form(ds.meshes[i], key, device=args.device))
+                except Exception as e:  # a failed form is a failed cell, as in the benchmark
+                    print(f"{key} on {col_labels[len(forms)]}: {type(e).__name__}: {e}")
+                    forms.append(None)
+            rows.append((METHODS[key].label, forms))
+        print(gallery(rows, args.sample, col_labels=col_labels, cell_px=args.cell_px, device=args.device))
+    if args.time:
+        forms = [ds.meshes[i] for i in cols]
+        tmp = Path(tempfile.gettempdir())
+        gallery([("warm-up", forms[:1])], tmp / "canonforms_gallery_warmup.png", device=args.device)
+        rows = [(f"row {k}", forms) for k in range(16)]
+        t, c = time.perf_counter(), time.process_time()
+        out = gallery(rows, tmp / "canonforms_gallery_time.png", col_labels=col_labels, device=args.device)
+        print(f"16 x {len(forms)} cells of {forms[0].vertices.shape[0]} vertices at 160 px on {args.device}: "
+              f"wall {time.perf_counter() - t:.1f} s, CPU {time.process_time() - c:.1f} s ({out})")
+
+
+if __name__ == "__main__":
+    _main()
