@@ -20,6 +20,11 @@ from benchmark import figures  # noqa: E402
 from benchmark.figures import RECALL_LEVELS, gallery, pr_plot, timing_plot  # noqa: E402
 from canonforms.canon import Mesh  # noqa: E402
 from canonforms.canon.meshops import icosphere  # noqa: E402
+from conftest import BACKENDS  # noqa: E402
+
+#: gallery tests that do not take the device fixture render on the first test backend
+#: (the GPU box's Warp has no CPU compiler)
+HOST = BACKENDS[0]
 
 
 def read_png(path):
@@ -77,11 +82,12 @@ def test_size_follows_layout_and_failed_cell_is_drawn(tmp_path, device):
     assert b.shape[1] - a.shape[1] == 3 * 24 and b.shape[0] - a.shape[0] == 2 * 24
 
 
-def test_tiny_form_fills_its_cell(tmp_path):
+def test_tiny_form_fills_its_cell(tmp_path, device):
     """A GPS-like form at 1e-3 scale fills its cell like the unit-scale copy (not a few pixels)."""
     big, tiny = humanoid(1.0), humanoid(1e-3)
     far = Mesh(np.asarray(tiny.vertices) + [3e-3, -5e-4, 1e-3], tiny.faces)  # off-centre too
-    p = gallery([("x", [big, tiny, far])], tmp_path / "t.png", col_labels=["1", "1e-3", "moved"], cell_px=96)
+    p = gallery([("x", [big, tiny, far])], tmp_path / "t.png", col_labels=["1", "1e-3", "moved"], cell_px=96,
+                device=device)
     img = read_png(p)
     lay = figures._layout(["x"], ["1", "1e-3", "moved"], 96)
     cov = [coverage(cell(img, lay, 0, j, 96)) for j in range(3)]
@@ -93,10 +99,10 @@ def test_tiny_form_fills_its_cell(tmp_path):
     assert rows.size and (rows[-1] - rows[0] + 1) > 0.8 * 94
 
 
-def test_shading_varies_over_a_sphere(tmp_path):
+def test_shading_varies_over_a_sphere(tmp_path, device):
     """Headlight Lambert: bright where the sphere faces the camera, dark at the rim, smooth between."""
     V, F = icosphere(4)
-    p = gallery([("s", [Mesh(V, F)])], tmp_path / "s.png", col_labels=["s"], cell_px=128)
+    p = gallery([("s", [Mesh(V, F)])], tmp_path / "s.png", col_labels=["s"], cell_px=128, device=device)
     img = read_png(p)
     lay = figures._layout(["s"], ["s"], 128)
     c = cell(img, lay, 0, 0, 128, inset=0)
@@ -122,7 +128,7 @@ def test_degenerate_forms_are_failed_cells(tmp_path):
     point = SimpleNamespace(vertices=np.zeros_like(V), faces=F)
     line = SimpleNamespace(vertices=np.outer(np.linspace(0, 1, len(V)), [0.0, 0.0, 1.0]), faces=F)
     rows = [("r", [nan, point, line, Mesh(V, F)])]
-    p = gallery(rows, tmp_path / "d.png", col_labels=list("abcd"), cell_px=48)
+    p = gallery(rows, tmp_path / "d.png", col_labels=list("abcd"), cell_px=48, device=HOST)
     img = read_png(p)
     lay = figures._layout(["r"], list("abcd"), 48)
     for j in range(3):
@@ -134,7 +140,7 @@ def test_degenerate_forms_are_failed_cells(tmp_path):
 def test_default_column_labels_and_long_labels(tmp_path):
     V, F = icosphere(1)
     rows = [("a method with a long name", [Mesh(V, F, name="centaur_0"), None])]
-    p = gallery(rows, tmp_path / "l.png", cell_px=32)
+    p = gallery(rows, tmp_path / "l.png", cell_px=32, device=HOST)
     lay = figures._layout(["a method with a long name"], ["centaur_0", "2"], 32)
     assert lay["rotate"] and lay["top"] > 32  # long titles turn vertical instead of overlapping
     assert read_png(p).shape[:2] == (lay["height"], lay["width"])
@@ -156,7 +162,7 @@ def test_default_column_labels_and_long_labels(tmp_path):
 )
 def test_gallery_bad_input(tmp_path, rows, kwargs, match):
     with pytest.raises(ValueError, match=match):
-        gallery(rows, tmp_path / "x.png", **kwargs)
+        gallery(rows, tmp_path / "x.png", device=HOST, **kwargs)
     assert not (tmp_path / "x.png").exists()
 
 
