@@ -24,6 +24,11 @@ Depth
     ``(1 - p . d) / 2`` in ``[0, 1]``, 0 nearest to the camera; background is
     ``1.0``; the nearest surface wins (z-buffer minimum).  Fragments with depth
     outside ``[0, 1]`` and triangles outside the image are clipped per pixel.
+Faces (``return_faces``)
+    The index of the triangle whose fragment won the depth test, -1 for
+    background: a second launch recomputes every fragment with the same
+    arithmetic and keeps, by ``atomic_min`` on the index, the triangles whose
+    depth equals the stored one bit for bit (ties: the smallest index).
 Fill rule
     A pixel centre is inside a triangle if it is strictly inside all three
     edges; a centre lying exactly on an edge is resolved by a fixed
