@@ -172,6 +172,7 @@ def test_pr_plot_16_methods_with_bands(tmp_path):
     for k in range(16):
         mean = np.clip(np.linspace(0.9, 0.1, 20) * (0.5 + k / 32) + 0.05, 0, 1)
         curves[f"method {k}"] = (mean, rng.uniform(0, 0.05, 20)) if k % 2 else mean
+    curves["a tuple of floats"] = tuple(np.linspace(1.0, 0.0, 20))  # a plain curve, not (mean, sd)
     p = pr_plot(curves, tmp_path / "pr.png", title="CM-BOF on synthetic")
     img = read_png(p)
     assert img.shape[0] > 300 and img.shape[1] > 500

@@ -404,7 +404,7 @@ _MARKERS = ["o", "s", "^", "v", "D", "P", "X", "*", "<", ">", "h", "p", "d", "8"
 
 def _curve(label, value):
     n = len(RECALL_LEVELS)
-    if isinstance(value, tuple):
+    if isinstance(value, tuple) and any(np.ndim(v) >= 1 for v in value):  # (mean, sd), not 20 floats
         if len(value) != 2:
             raise ValueError(f"curve {label!r}: a tuple must be (mean, sd), got {len(value)} items")
         mean, sd = (np.asarray(v, dtype=np.float64) for v in value)
