@@ -1,0 +1,115 @@
+"""The benchmark's result cache: canonical forms and retrieval distance matrices.
+
+Every file is written to a temporary name in its final folder and moved into
+place with :func:`os.replace` (atomic on POSIX and Windows): an interrupted
+run leaves either a whole result or none, and a rerun skips whatever exists.
+
+Keys are SHA-1 hashes of JSON blobs:
+
+* a form: the mesh fingerprint (vertices + faces), the method, its
+  parameters (the protocol's simplification included) and the code version
+  (a hash of the ``canon`` and ``kernels`` sources);
+* a retrieval result: the framework, its options, the codebook seed, the
+  code version of ``retrieval`` and ``kernels``, and the keys of the forms
+  it ranks (so a different subset of models, e.g. ``--limit``, is a
+  different result).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["code_version", "form_key", "retrieval_key", "atomic_savez", "load_npz", "Cache"]
+
+
+def _package_dir(folder: str) -> Path:
+    mod = importlib.import_module(f"canonforms.{folder}")
+    return Path(mod.__file__).resolve().parent
+
+
+def code_version(folders=("canon", "kernels")) -> str:
+    """Hash of the library sources under ``folders``: a code change invalidates cached results."""
+    h = hashlib.sha1()
+    for folder in folders:
+        base = _package_dir(folder)
+        for p in sorted(base.rglob("*")):
+            if p.suffix in (".py", ".cl", ".h") and "__pycache__" not in p.parts:
+                h.update(f"{folder}/{p.relative_to(base)}".encode())
+                h.update(p.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def _hash(blob: dict) -> str:
+    return hashlib.sha1(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def form_key(fingerprint: str, method: str, params: dict, version: str) -> str:
+    """Cache key of one (mesh, method, parameters, code version) canonical form."""
+    return _hash({"mesh": fingerprint, "method": method, "params": params, "version": version})
+
+
+def retrieval_key(framework: str, options: dict, seed: int, form_keys, version: str) -> str:
+    """Cache key of one (framework, options, codebook seed, ranked forms) distance matrix."""
+    return _hash({"framework": framework, "options": options, "seed": int(seed),
+                  "forms": list(form_keys), "version": version})
+
+
+def atomic_savez(path: Path, **arrays) -> Path:
+    """``np.savez`` to a temporary file beside ``path``, then :func:`os.replace` onto it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and :func:`os.replace`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_npz(path: Path) -> dict | None:
+    """The arrays of a cached ``.npz``, or None when absent or unreadable (then recomputed)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, KeyError, ValueError, EOFError):
+        return None
+
+
+class Cache:
+    """The cache folder: ``forms/<method>/<key>.npz`` and ``retrieval/<framework>/<key>.npz``."""
+
+    def __init__(self, root):
+        self.root = Path(root)
+
+    def form_path(self, method: str, key: str) -> Path:
+        return self.root / "forms" / method / f"{key}.npz"
+
+    def retrieval_path(self, framework: str, key: str) -> Path:
+        return self.root / "retrieval" / framework / f"{key}.npz"

@@ -1,0 +1,271 @@
+"""The form stage: every method on every mesh, cached, on local processes or a Dask cluster.
+
+One task is one (mesh, method) pair, or one mesh and all its methods with
+``--reuse-geodesics`` (the MDS rows then share the mesh's all-pairs geodesic
+matrix).  A worker computes and returns the forms; the driver process writes
+each into the cache as it arrives (:func:`cache.atomic_savez`), so workers
+need no shared file system and an interrupted run loses only the tasks in
+flight.  A method raising on a mesh is a *failed* record (its error and
+traceback go to the log and the tables), cached like a result so that a
+rerun does not repeat a long failing computation (``--retry-failed`` does).
+
+Protocols
+---------
+``full``   every method on the meshes as loaded.
+``paper``  the paper's simplifications (:data:`paper.PAPER_SIMPLIFICATION`):
+           the mesh is decimated (:func:`canonforms.canon.meshops.simplify`,
+           quadric edge collapse) to the row's size *before* the method runs
+           and the form of the simplified mesh is what the frameworks rank,
+           as in the paper; meshes already at or below the size run as they
+           are.  The decimation is not timed (the paper's Table 7 times the
+           methods on the simplified meshes).
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cache import Cache, atomic_savez, form_key, load_npz
+from .paper import PAPER_SIMPLIFICATION
+
+__all__ = ["PROTOCOLS", "FormSpec", "form_specs", "compute_forms", "gather_forms", "run_task"]
+
+PROTOCOLS = ("full", "paper")
+
+
+@dataclass(frozen=True)
+class FormSpec:
+    """How one method runs under one protocol: its keyword parameters and the pre-simplification."""
+
+    method: str
+    params: dict
+    simplify: int | None
+
+    def key_params(self) -> dict:
+        return {"params": self.params, "simplify": self.simplify}
+
+
+def form_specs(methods, protocol: str) -> dict:
+    """``{method: FormSpec}`` of ``protocol`` (``full`` or ``paper``)."""
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
+    return {m: FormSpec(m, {}, PAPER_SIMPLIFICATION.get(m) if protocol == "paper" else None) for m in methods}
+
+
+# ----------------------------------------------------------------------------- worker side
+
+def run_task(task: dict) -> list:
+    """Worker: the task's methods on its mesh.  Returns one record (dict) per method.
+
+    A record holds ``idx``, ``method``, ``status`` (``done`` / ``failed``),
+    ``seconds``, ``message``, and for ``done`` the form's ``vertices`` and
+    ``faces`` and ``n_used`` (the vertex count the method ran on).
+    """
+    from canonforms.canon import Mesh
+
+    from .plugins import load_plugins
+
+    load_plugins(task.get("plugins", ()))  # a spawned process or Dask worker registers them too
+    mesh = Mesh(task["V"], task["F"], task["name"])
+    out = []
+    if task["reuse"]:
+        from canonforms.canon.geodesics import reuse_all_pairs
+
+        with reuse_all_pairs():
+            for spec in task["specs"]:
+                out.append(_one_form(task["idx"], mesh, spec, task["device"]))
+    else:
+        for spec in task["specs"]:
+            out.append(_one_form(task["idx"], mesh, spec, task["device"]))
+    return out
+
+
+def _one_form(idx, mesh, spec: FormSpec, device) -> dict:
+    from canonforms.canon import canonical_form
+
+    rec = {"idx": idx, "method": spec.method}
+    t0 = time.perf_counter()
+    try:
+        work = mesh
+        if spec.simplify is not None and mesh.n_vertices > spec.simplify:
+            from canonforms.canon.meshops import simplify
+
+            work = simplify(mesh, int(spec.simplify))
+        t0 = time.perf_counter()
+        cf = canonical_form(work, spec.method, device=device, **spec.params)
+        rec.update(status="done", seconds=time.perf_counter() - t0, message="",
+                   vertices=np.asarray(cf.vertices, dtype=np.float64),
+                   faces=np.asarray(work.faces, dtype=np.int64), n_used=int(work.n_vertices))
+    except Exception as exc:  # one method failing on one mesh is recorded, never fatal
+        rec.update(status="failed", seconds=time.perf_counter() - t0,
+                   message=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}")
+    return rec
+
+
+# ----------------------------------------------------------------------------- driver side
+
+def _save(cache: Cache, key: str, rec: dict) -> None:
+    path = cache.form_path(rec["method"], key)
+    if rec["status"] == "done":
+        atomic_savez(path, vertices=rec["vertices"], faces=rec["faces"], seconds=rec["seconds"],
+                     n_used=rec["n_used"], status="done")
+    else:
+        atomic_savez(path, seconds=rec["seconds"], status="failed", message=rec["message"])
+
+
+class _Executor:
+    """Local processes (``jobs``), a Dask client (``scheduler``) or the driver itself."""
+
+    def __init__(self, jobs: int, scheduler: str | None, device: str, log):
+        self.kind, self.pool, self.client = "serial", None, None
+        self.resources = None
+        if scheduler:
+            try:
+                from dask.distributed import Client
+            except ImportError as exc:
+                raise SystemExit("--scheduler needs dask: pip install 'canonforms[dask]'") from exc
+            import cloudpickle
+
+            from . import __name__ as pkg
+
+            import importlib
+
+            # the workers import canonforms; this package travels with the tasks
+            cloudpickle.register_pickle_by_value(importlib.import_module(pkg))
+            self.client = Client(scheduler)
+            self.kind = "dask"
+            if _is_gpu(device):
+                workers = self.client.scheduler_info().get("workers", {})
+                if not any((w.get("resources") or {}).get("GPU", 0) >= 1 for w in workers.values()):
+                    self.client.close()
+                    raise SystemExit(
+                        f"--device {device} with --scheduler: no worker offers the GPU resource; start one"
+                        " worker a card: CUDA_VISIBLE_DEVICES=i dask worker ADDRESS --nworkers 1"
+                        " --nthreads 1 --resources GPU=1")
+                self.resources = {"GPU": 1}
+            log(f"forms on the Dask cluster at {scheduler}"
+                f" ({len(self.client.scheduler_info().get('workers', {}))} workers"
+                + (", one GPU task a worker)" if self.resources else ")"))
+        elif jobs > 1 and not _is_gpu(device):
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+            self.kind = "processes"
+
+    def map_unordered(self, tasks):
+        if self.kind == "serial":
+            for t in tasks:
+                yield run_task(t)
+        elif self.kind == "processes":
+            from concurrent.futures import as_completed
+
+            futures = [self.pool.submit(run_task, t) for t in tasks]
+            for f in as_completed(futures):
+                yield f.result()
+        else:
+            from dask.distributed import as_completed
+
+            kw = {"resources": self.resources} if self.resources else {}
+            futures = [self.client.submit(run_task, t, pure=False, **kw) for t in tasks]
+            for f in as_completed(futures):
+                yield f.result()
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+        if self.client is not None:
+            self.client.close()
+
+
+def _is_gpu(device) -> bool:
+    return bool(device) and str(device).startswith("cuda")
+
+
+def compute_forms(meshes, specs: dict, *, cache: Cache, version: str, device: str, jobs: int = 1,
+                  scheduler: str | None = None, reuse_geodesics: bool = False, retry_failed: bool = False,
+                  progress: bool = True, log=print, desc: str = "canonical forms", plugins=()) -> dict:
+    """Compute every missing (mesh, method) form into ``cache``.  Returns counts.
+
+    ``{"cached": c, "computed": n, "failed": f}``: forms found in the cache,
+    forms computed now (failures included) and the failures among them.
+    """
+    from tqdm import tqdm
+
+    methods = list(specs)
+    todo = {}  # mesh index -> [spec, ...]
+    keys = {}
+    cached = 0
+    for i, mesh in enumerate(meshes):
+        for m in methods:
+            key = form_key(mesh.fingerprint, m, specs[m].key_params(), version)
+            keys[(i, m)] = key
+            path = cache.form_path(m, key)
+            if path.is_file():
+                z = load_npz(path)
+                if z is not None and (str(z["status"]) == "done" or not retry_failed):
+                    cached += 1
+                    continue
+            todo.setdefault(i, []).append(specs[m])
+    tasks = []
+    for i, ss in todo.items():
+        mesh = meshes[i]
+        base = {"idx": i, "V": mesh.vertices, "F": mesh.faces, "name": mesh.name, "device": device,
+                "reuse": reuse_geodesics, "plugins": tuple(plugins)}
+        if reuse_geodesics:
+            tasks.append(dict(base, specs=ss))
+        else:
+            tasks.extend(dict(base, specs=[s]) for s in ss)
+    n_todo = sum(len(t["specs"]) for t in tasks)
+    log(f"{desc}: {cached} cached, {n_todo} to compute")
+    counts = {"cached": cached, "computed": 0, "failed": 0}
+    if not tasks:
+        return counts
+    ex = _Executor(jobs, scheduler, device, log)
+    bar = tqdm(total=cached + n_todo, initial=cached, desc=desc, unit="form", disable=not progress)
+    try:
+        for recs in ex.map_unordered(tasks):
+            for rec in recs:
+                _save(cache, keys[(rec["idx"], rec["method"])], rec)
+                counts["computed"] += 1
+                if rec["status"] == "failed":
+                    counts["failed"] += 1
+                    log(f"FAILED {rec['method']} on {meshes[rec['idx']].name}: {rec['message'].rstrip()}")
+            bar.update(len(recs))
+    finally:
+        bar.close()
+        ex.close()
+    return counts
+
+
+def gather_forms(meshes, specs: dict, *, cache: Cache, version: str):
+    """``forms[m]``: list of Mesh (None where failed or missing), ``info[m]``: per-mesh dicts.
+
+    ``info[m][i]`` is ``{"seconds", "n_used", "status", "message", "key"}``.
+    """
+    forms, info = {}, {}
+    for m, spec in specs.items():
+        fs, inf = [], []
+        for mesh in meshes:
+            key = form_key(mesh.fingerprint, m, spec.key_params(), version)
+            z = load_npz(cache.form_path(m, key))
+            if z is None:
+                fs.append(None)
+                inf.append({"status": "missing", "seconds": None, "n_used": None, "message": "not computed",
+                            "key": key})
+            elif str(z["status"]) == "done":
+                from canonforms.canon import Mesh
+
+                fs.append(Mesh(z["vertices"], z["faces"], mesh.name))
+                inf.append({"status": "done", "seconds": float(z["seconds"]), "n_used": int(z["n_used"]),
+                            "message": "", "key": key})
+            else:
+                fs.append(None)
+                inf.append({"status": "failed", "seconds": float(z["seconds"]), "n_used": None,
+                            "message": str(z["message"]), "key": key})
+        forms[m], info[m] = fs, inf
+    return forms, info

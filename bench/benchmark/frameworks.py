@@ -1,0 +1,163 @@
+"""The retrieval stage: every framework on every method's forms, one cached matrix a codebook seed.
+
+A framework (CM-BOF, 3D spatial pyramids) renders / voxelises and describes
+the forms once and fits one codebook a seed; the stage asks it for the
+missing seeds in consecutive runs (``random_state = first seed``,
+``n_codebooks = run length``: the frameworks seed codebook ``i`` with
+``random_state + i``), so describing the forms is shared by the seeds of a
+run.  Each seed's ``(N, N)`` distance matrix is cached
+(:func:`cache.retrieval_key`: framework, options, seed, the ranked forms'
+keys, code version) with an atomic write; a rerun only evaluates.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .cache import Cache, atomic_savez, load_npz, retrieval_key
+
+__all__ = ["available_frameworks", "consecutive_runs", "distance_matrices", "SeedResults"]
+
+METRICS = ("nn", "ft", "st", "e", "dcg")
+
+
+def available_frameworks() -> dict:
+    """``{key: (label, class)}`` of the frameworks the library has, in the paper's order."""
+    import canonforms.retrieval as R
+
+    fw = {}
+    if hasattr(R, "CMBOF"):
+        fw["cmbof"] = ("CM-BOF", R.CMBOF)
+    if hasattr(R, "SpatialPyramid3D"):
+        fw["3dsp"] = ("3DSP", R.SpatialPyramid3D)
+    return fw
+
+
+def consecutive_runs(seeds) -> list:
+    """``[3, 0, 1, 5]`` -> ``[[0, 1], [3], [5]]``: the seeds one framework call can fit together."""
+    runs = []
+    for s in sorted(set(int(x) for x in seeds)):
+        if runs and s == runs[-1][-1] + 1:
+            runs[-1].append(s)
+        else:
+            runs.append([s])
+    return runs
+
+
+def distance_matrices(fkey: str, cls, forms, form_keys, seeds, *, options: dict, cache: Cache, version: str,
+                      device, progress: bool = False, log=print):
+    """``({seed: D}, computed_seeds, seconds)`` for one framework on one method's forms.
+
+    Raises whatever the framework raises (the caller records it as a failure).
+    """
+    for bad in ("random_state", "n_codebooks", "device", "progress"):
+        if bad in options:
+            raise SystemExit(f"--fw-options for {fkey} may not set {bad!r}: the benchmark sets it (use --seeds)")
+    keys = {s: retrieval_key(fkey, options, s, form_keys, version) for s in seeds}
+    out, missing = {}, []
+    for s in seeds:
+        z = load_npz(cache.retrieval_path(fkey, keys[s]))
+        if z is not None:
+            out[s] = z["D"]
+        else:
+            missing.append(s)
+    seconds = 0.0
+    for run in consecutive_runs(missing):
+        t0 = time.perf_counter()
+        fw = cls(device=device, progress=progress, random_state=run[0], n_codebooks=len(run), **options)
+        fw.distance_matrix(forms)
+        Ds = getattr(fw, "distance_matrices_", None)
+        if Ds is None or len(Ds) != len(run):
+            raise RuntimeError(f"{fkey} returned {0 if Ds is None else len(Ds)} matrices for {len(run)} seeds")
+        dt = time.perf_counter() - t0
+        seconds += dt
+        for s, D in zip(run, Ds):
+            atomic_savez(cache.retrieval_path(fkey, keys[s]), D=np.asarray(D, dtype=np.float64),
+                         seconds=dt / len(run))
+            out[s] = np.asarray(D, dtype=np.float64)
+    return {s: out[s] for s in seeds}, missing, seconds
+
+
+class SeedResults:
+    """Scores of one (framework, method) over the codebook seeds: mean, sd and every seed's figures."""
+
+    def __init__(self, per_seed: dict, n: int, failed_forms: int, pose=None):
+        self.per_seed = per_seed  # seed -> RetrievalScores
+        self.n = n
+        self.failed_forms = failed_forms
+        self.pose = pose or {}  # seed -> PoseConfusion
+
+    def mean(self, k: str) -> float:
+        return float(np.mean([getattr(s, k) for s in self.per_seed.values()]))
+
+    def sd(self, k: str) -> float:
+        return float(np.std([getattr(s, k) for s in self.per_seed.values()]))
+
+    def pr(self):
+        P = np.stack([np.asarray(s.pr_precision) for s in self.per_seed.values()])
+        return P.mean(axis=0), P.std(axis=0)
+
+    def as_dict(self) -> dict:
+        d = {"n": self.n, "failed_forms": self.failed_forms,
+             "mean": {k: self.mean(k) for k in METRICS}, "sd": {k: self.sd(k) for k in METRICS},
+             "per_seed": {str(s): sc.as_dict() for s, sc in self.per_seed.items()}}
+        if self.pose:
+            d["pose_confusion"] = {str(s): pc.as_dict() for s, pc in self.pose.items()}
+        return d
+
+
+def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, cache: Cache, version: str,
+                  device, progress=True, log=print, shared_poses=False, psb_dir=None):
+    """Every framework on every method.  Returns ``(results, failures)``.
+
+    ``results[(fkey, method)]`` is a :class:`SeedResults`; ``failures`` lists
+    ``(framework label, method, message)`` for framework errors.  Missing
+    forms are left out of the ranking (logged, counted in the tables).
+    """
+    from tqdm import tqdm
+
+    from canonforms.retrieval import evaluate, pose_confusion, write_psb_matrix
+
+    results, failures = {}, []
+    pairs = [(f, m) for f in frameworks for m in methods]
+    bar = tqdm(pairs, desc=f"retrieval {ds.name}", unit="run", disable=not progress)
+    labels_all = np.asarray(ds.labels)
+    for fkey, m in bar:
+        flabel, cls = frameworks[fkey]
+        ok = [i for i, f in enumerate(forms[m]) if f is not None]
+        n_fail = len(ds.meshes) - len(ok)
+        if n_fail:
+            log(f"{flabel}/{m}: {n_fail} form(s) missing; ranking the {len(ok)} that exist")
+        if len(ok) < 2 or len(set(labels_all[ok].tolist())) < 2:
+            failures.append((flabel, m, f"only {len(ok)} form(s) in {len(set(labels_all[ok].tolist()))}"
+                             " class(es): nothing to rank"))
+            continue
+        try:
+            Ds, computed, secs = distance_matrices(
+                fkey, cls, [forms[m][i] for i in ok], [info[m][i]["key"] for i in ok], seeds,
+                options=fw_options.get(fkey, {}), cache=cache, version=version, device=device, log=log)
+        except SystemExit:
+            raise
+        except Exception as exc:  # a framework failing on a method's forms is recorded, never fatal
+            import traceback
+
+            msg = f"{type(exc).__name__}: {exc}"
+            log(f"FAILED {flabel} on {m}: {msg}\n{traceback.format_exc(limit=4)}")
+            failures.append((flabel, m, msg))
+            continue
+        labels = labels_all[ok]
+        per = {s: evaluate(D, labels) for s, D in Ds.items()}
+        pose = {}
+        if shared_poses:
+            poses = np.asarray(ds.poses)[ok]
+            pose = {s: pose_confusion(D, labels, poses) for s, D in Ds.items()}
+        r = SeedResults(per, len(ok), n_fail, pose)
+        results[(fkey, m)] = r
+        if psb_dir is not None:
+            psb_dir.mkdir(parents=True, exist_ok=True)
+            write_psb_matrix(psb_dir / f"{fkey}_{m}.psb", Ds[seeds[0]])
+        log(f"{flabel:7s} {m:22s} " + " ".join(f"{k.upper()} {r.mean(k):.2f}+-{r.sd(k):.2f}" for k in METRICS)
+            + (f"  ({secs:.1f} s for seed(s) {computed})" if computed else "  (cached)"))
+    return results, failures
