@@ -45,8 +45,13 @@ class FormSpec:
     params: dict
     simplify: int | None
 
-    def key_params(self) -> dict:
-        return {"params": self.params, "simplify": self.simplify}
+    def effective_simplify(self, n_vertices: int) -> int | None:
+        """The decimation target for a mesh of ``n_vertices``: None when it is already small enough."""
+        return self.simplify if self.simplify is not None and n_vertices > self.simplify else None
+
+    def key_params(self, n_vertices: int) -> dict:
+        """The cache key's parameters: a protocol that leaves the mesh as loaded shares its forms."""
+        return {"params": self.params, "simplify": self.effective_simplify(n_vertices)}
 
 
 def form_specs(methods, protocol: str) -> dict:
@@ -91,10 +96,11 @@ def _one_form(idx, mesh, spec: FormSpec, device) -> dict:
     t0 = time.perf_counter()
     try:
         work = mesh
-        if spec.simplify is not None and mesh.n_vertices > spec.simplify:
+        target = spec.effective_simplify(mesh.n_vertices)
+        if target is not None:
             from canonforms.canon.meshops import simplify
 
-            work = simplify(mesh, int(spec.simplify))
+            work = simplify(mesh, int(target))
         t0 = time.perf_counter()
         cf = canonical_form(work, spec.method, device=device, **spec.params)
         rec.update(status="done", seconds=time.perf_counter() - t0, message="",
@@ -202,7 +208,7 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version: str, device: st
     cached = 0
     for i, mesh in enumerate(meshes):
         for m in methods:
-            key = form_key(mesh.fingerprint, m, specs[m].key_params(), version)
+            key = form_key(mesh.fingerprint, m, specs[m].key_params(mesh.n_vertices), version)
             keys[(i, m)] = key
             path = cache.form_path(m, key)
             if path.is_file():
@@ -251,7 +257,7 @@ def gather_forms(meshes, specs: dict, *, cache: Cache, version: str):
     for m, spec in specs.items():
         fs, inf = [], []
         for mesh in meshes:
-            key = form_key(mesh.fingerprint, m, spec.key_params(), version)
+            key = form_key(mesh.fingerprint, m, spec.key_params(mesh.n_vertices), version)
             z = load_npz(cache.form_path(m, key))
             if z is None:
                 fs.append(None)
