@@ -23,6 +23,7 @@ Protocols
 
 from __future__ import annotations
 
+import sys
 import time
 import traceback
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ import numpy as np
 
 from .cache import Cache, atomic_savez, form_key, load_npz
 from .paper import PAPER_SIMPLIFICATION
+from .plugins import load_plugins
 
 __all__ = ["PROTOCOLS", "FormSpec", "form_specs", "compute_forms", "gather_forms", "run_task"]
 
@@ -68,11 +70,12 @@ def run_task(task: dict) -> list:
 
     A record holds ``idx``, ``method``, ``status`` (``done`` / ``failed``),
     ``seconds``, ``message``, and for ``done`` the form's ``vertices`` and
-    ``faces`` and ``n_used`` (the vertex count the method ran on).
+    ``faces`` and ``n_used`` (the vertex count the method ran on).  The task
+    holds only built-in types and arrays (``specs``: ``(method, params,
+    decimation target or None)``) so that a Dask worker that cannot import
+    this package unpickles it.
     """
     from canonforms.canon import Mesh
-
-    from .plugins import load_plugins
 
     load_plugins(task.get("plugins", ()))  # a spawned process or Dask worker registers them too
     mesh = Mesh(task["V"], task["F"], task["name"])
@@ -89,20 +92,20 @@ def run_task(task: dict) -> list:
     return out
 
 
-def _one_form(idx, mesh, spec: FormSpec, device) -> dict:
+def _one_form(idx, mesh, spec, device) -> dict:
     from canonforms.canon import canonical_form
 
-    rec = {"idx": idx, "method": spec.method}
+    method, params, target = spec
+    rec = {"idx": idx, "method": method}
     t0 = time.perf_counter()
     try:
         work = mesh
-        target = spec.effective_simplify(mesh.n_vertices)
         if target is not None:
             from canonforms.canon.meshops import simplify
 
             work = simplify(mesh, int(target))
         t0 = time.perf_counter()
-        cf = canonical_form(work, spec.method, device=device, **spec.params)
+        cf = canonical_form(work, method, device=device, **params)
         rec.update(status="done", seconds=time.perf_counter() - t0, message="",
                    vertices=np.asarray(cf.vertices, dtype=np.float64),
                    faces=np.asarray(work.faces, dtype=np.int64), n_used=int(work.n_vertices))
@@ -134,14 +137,6 @@ class _Executor:
                 from dask.distributed import Client
             except ImportError as exc:
                 raise SystemExit("--scheduler needs dask: pip install 'canonforms[dask]'") from exc
-            import cloudpickle
-
-            from . import __name__ as pkg
-
-            import importlib
-
-            # the workers import canonforms; this package travels with the tasks
-            cloudpickle.register_pickle_by_value(importlib.import_module(pkg))
             self.client = Client(scheduler)
             self.kind = "dask"
             if _is_gpu(device):
@@ -176,8 +171,16 @@ class _Executor:
         else:
             from dask.distributed import as_completed
 
+            import cloudpickle
+
             kw = {"resources": self.resources} if self.resources else {}
-            futures = [self.client.submit(run_task, t, pure=False, **kw) for t in tasks]
+            # the workers import canonforms but not this package (bench/benchmark/): each task is
+            # shipped as a cloudpickle payload holding run_task by value, which calls it when unpickled
+            for name in (__package__, __name__):
+                if name not in cloudpickle.list_registry_pickle_by_value():
+                    cloudpickle.register_pickle_by_value(sys.modules[name])
+            futures = [self.client.submit(cloudpickle.loads, cloudpickle.dumps(_Call(run_task, t)), pure=False, **kw)
+                       for t in tasks]
             for f in as_completed(futures):
                 yield f.result()
 
@@ -186,6 +189,16 @@ class _Executor:
             self.pool.shutdown(cancel_futures=True)
         if self.client is not None:
             self.client.close()
+
+
+class _Call:
+    """``fn(*args)`` on unpickling: a task that runs wherever ``cloudpickle.loads`` does."""
+
+    def __init__(self, fn, *args):
+        self.fn, self.args = fn, args
+
+    def __reduce__(self):
+        return self.fn, self.args
 
 
 def _is_gpu(device) -> bool:
@@ -216,7 +229,8 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version: str, device: st
                 if z is not None and (str(z["status"]) == "done" or not retry_failed):
                     cached += 1
                     continue
-            todo.setdefault(i, []).append(specs[m])
+            sp = specs[m]
+            todo.setdefault(i, []).append((m, dict(sp.params), sp.effective_simplify(mesh.n_vertices)))
     tasks = []
     for i, ss in todo.items():
         mesh = meshes[i]
