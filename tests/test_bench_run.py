@@ -181,3 +181,23 @@ def test_parse_specs_and_limit():
     assert sel.size == 7 and np.bincount(labels[sel])[np.bincount(labels[sel]) > 0].min() >= 2
     assert stratified_limit(labels, 100).size == 68
     assert consecutive_runs([3, 0, 1, 5]) == [[0, 1], [3], [5]]
+
+
+def test_folder_layouts(tmp_path):
+    """``LAYOUT:PATH`` specs on tiny fake folders: a PSB folder (.cla) and a TOSCA one (class from the name)."""
+    from canonforms.canon.io import save_mesh
+    from canonforms.retrieval import load_dataset
+
+    ds = load_dataset("synthetic", size={"n_classes": 2, "n_subjects": 2}, n_vertices=300, progress=False)
+    ds.to_folder(tmp_path / "psbset")
+    (tmp_path / "toscaset").mkdir()
+    for i, (m, c) in enumerate(zip(ds.meshes, ds.labels)):
+        save_mesh(m, tmp_path / "toscaset" / f"{c}{i}.off")
+    out = tmp_path / "out"
+    args = ["--dataset", f"psb:{tmp_path / 'psbset'},tosca:{tmp_path / 'toscaset'}", "--methods", "gps",
+            "--frameworks", "none", "--jobs", "1", "--no-progress", "--no-figures", "--out", str(out)]
+    assert main(args) == 0
+    for sub in ("psbset_psb_full", "toscaset_tosca_full"):
+        t7 = {r["method"]: r for r in csv.DictReader(open(out / sub / "timings.csv"))}
+        assert t7["gps"]["models"] == "4" and t7["gps"]["failed"] == "0"
+    assert "toscaset_tosca_full/table7_timing.md" in (out / "index.md").read_text()
