@@ -260,6 +260,8 @@ def main(argv=None) -> int:
             "seeds": ",".join(map(str, seeds)),
             "forms": f"{totals['cached']} cached, {totals['computed']} computed ({totals['failed']} failed)",
             "wall_seconds": round(wall, 1)}
+    if args.figures and figures is None:
+        extra += ["Figures were skipped: bench/benchmark/figures.py is not available (see log.txt).", ""]
     write_index(out, entries, extra, meta)
     log(f"wrote {out / 'index.md'} ({wall:.0f} s); forms {totals['cached']} cached, {totals['computed']} computed,"
         f" {totals['failed']} failed")
