@@ -11,8 +11,7 @@ Split by job:
 * :mod:`.index`       ``index.md``
 * :mod:`.plugins`     ``--plugin``: user methods registered with ``canonforms.canon.registry.register``
 * :mod:`.cli`         argument parsing and the run
-* ``figures``         the gallery (Fig. 6), precision-recall and timing plots (optional: skipped, with a
-                      logged line, where the module is absent)
+* :mod:`.figures`     the gallery (Fig. 6), precision-recall and timing plots
 """
 
 from .cli import main, parse_args

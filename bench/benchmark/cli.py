@@ -116,15 +116,6 @@ def _host_info(device):
     return cpu_model(), device_name(device)
 
 
-def _figures_module(log):
-    try:
-        from . import figures
-    except ImportError as exc:
-        log(f"figures skipped: bench/benchmark/figures.py is not available ({exc})")
-        return None
-    return figures
-
-
 def _gallery_rows(ds, methods, forms, labels_of, max_cols=8):
     labels = np.asarray(ds.labels)
     cols, seen = [], set()
@@ -183,7 +174,7 @@ def main(argv=None) -> int:
     v_forms = code_version(("canon", "kernels"))
     v_ret = code_version(("retrieval", "kernels"))
     cpu, dev_name = _host_info(args.device)
-    figures = _figures_module(log) if args.figures else None
+    from . import figures
     import warp
 
     import canonforms
@@ -224,7 +215,7 @@ def main(argv=None) -> int:
                 shared_poses=shared_poses, psb_dir=dout / "distances")
             t_ret = time.perf_counter() - t1
             files = {}
-            if figures is not None:
+            if args.figures:
                 files.update(_write_figures(figures, dout, ds, methods, forms, info, results, frameworks,
                                             labels_of, seeds, args, log, sub))
             meta = {
@@ -260,8 +251,6 @@ def main(argv=None) -> int:
             "seeds": ",".join(map(str, seeds)),
             "forms": f"{totals['cached']} cached, {totals['computed']} computed ({totals['failed']} failed)",
             "wall_seconds": round(wall, 1)}
-    if args.figures and figures is None:
-        extra += ["Figures were skipped: bench/benchmark/figures.py is not available (see log.txt).", ""]
     write_index(out, entries, extra, meta)
     log(f"wrote {out / 'index.md'} ({wall:.0f} s); forms {totals['cached']} cached, {totals['computed']} computed,"
         f" {totals['failed']} failed")

@@ -1,12 +1,12 @@
 """The paper's own figures, as data, for comparison beside ours (never as targets to fit).
 
 Pickup et al., "An evaluation of canonical forms for non-rigid 3D shape
-retrieval", Graphical Models 2018.  Every figure here is transcribed from
-``/work/shared/methods.md``, section "The paper's own figures", which gives
-them as ranges over the paper's data sets and machines; nothing is added that
-methods.md does not give.  The protocol's simplification sizes are the ones
-issue 19 states for the paper (2,000 vertices for the all-pairs MDS rows,
-1,500 for Yusuf and Liu, 5,000 for Lian).
+retrieval", Graphical Models 2018.  Every figure here is transcribed from the
+paper's Tables 2, 4, 6 and 7 as summarised in the project's design notes
+(methods.md, "The paper's own figures"), which give them as ranges over the
+paper's data sets and machines; nothing is added that those notes do not
+give.  The protocol's simplification sizes are the paper's (2,000 vertices for
+the all-pairs MDS rows, 1,500 for Yusuf and Liu, 5,000 for Lian).
 """
 
 from __future__ import annotations
