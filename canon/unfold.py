@@ -9,8 +9,22 @@ projected gradient ascent (the kernel of :mod:`canonforms.kernels.unfold`):
     repeat ``iterations`` times (or until the variance stalls):
         ``X <- X + eta (a (X - c) - A X + B)``          (ascent on the objective)
         ``sweeps`` Jacobi sweeps projecting onto the distance constraints
-    then sweep until every constraint holds to ``tol`` (relative) or
-    ``max_polish`` sweeps ran.
+    ``settle`` more Jacobi sweeps onto all the constraints (springs and bounds included);
+    then the **polish**: Chebyshev-accelerated Jacobi sweeps onto the hard
+    equality constraints alone (stiffness 1, ``lo = hi``: the mesh edges)
+    until each holds to ``tol`` (relative) or ``max_polish`` sweeps ran.
+
+The polish leaves the springs and one-sided bounds out on purpose: a spring
+(stiffness below 1) pulls toward its own rest length, so under averaged
+Jacobi sweeps a spring that disagrees with the edges is a permanent
+compromise and the edges never reach ``tol``; a 2-ring lower bound on a
+compressed region is the same.  Plain averaged sweeps are a diffusion and
+remove a limb-long stretch only in ``O((length/h)^2)`` sweeps, hence the
+Chebyshev semi-iteration (:mod:`canonforms.kernels.unfold`).  A closed
+surface is generically rigid (Gluck 1975): when the start is an unfolded
+pose that no exact-length surface is near, the polish converges to a
+least-squares state in which a few edges keep several per cent of error
+(the rows report ``violation`` and ``mean_violation``).
 
 The two canonical-form rows (:mod:`canonforms.canon.methods.liu`,
 :mod:`canonforms.canon.methods.yusuf`) run it after a large-scale
@@ -55,6 +69,8 @@ __all__ = [
     "edge_scale",
     "host_step",
     "host_sweep",
+    "host_chebyshev",
+    "hard_equalities",
     "unfold",
 ]
 
@@ -302,6 +318,24 @@ def host_sweep(X: np.ndarray, constraints: DistanceConstraints, omega: float) ->
     return _HostProjector(constraints, len(X)).sweep(X, omega)
 
 
+def host_chebyshev(X: np.ndarray, constraints: DistanceConstraints, omega: float, rho: float,
+                   sweeps: int) -> np.ndarray:
+    """``sweeps`` Chebyshev-accelerated Jacobi sweeps in float64 (the kernel's reference; Wang 2015)."""
+    from ..kernels.unfold import chebyshev_weights
+
+    proj = _HostProjector(constraints, len(X))
+    prev = X = np.array(X, dtype=np.float64)
+    for wc in chebyshev_weights(sweeps, rho):
+        prev, X = X, prev + wc * (proj.sweep(X, omega) - prev)
+    return X
+
+
+def hard_equalities(c: DistanceConstraints) -> DistanceConstraints:
+    """The constraints of ``c`` with stiffness 1 and ``lo == hi`` (the polish's; see the module docstring)."""
+    k = (c.w == 1.0) & (c.lo == c.hi)
+    return DistanceConstraints(c.pairs[k], c.lo[k], c.hi[k], c.w[k])
+
+
 # ----------------------------------------------------------------------------- driver
 
 
@@ -313,7 +347,10 @@ class UnfoldResult:
     ----------
     X : (n, 3) float64
     violation : float
-        Largest relative constraint violation at the end.
+        Largest relative violation of the polish's constraints (the hard
+        equalities) at the end.
+    mean_violation : float
+        Their mean relative violation.
     n_iter : int
         Ascent iterations run.
     polish_sweeps : int
@@ -326,6 +363,7 @@ class UnfoldResult:
 
     X: np.ndarray
     violation: float
+    mean_violation: float
     n_iter: int
     polish_sweeps: int
     variance: float
@@ -337,8 +375,9 @@ def _variance(X: np.ndarray) -> float:
 
 
 def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None, B=None, a: float = 1.0,
-           eta: float = 0.02, iterations: int = 400, sweeps: int = 4, omega: float = 1.5, tol: float = 1e-3,
-           max_polish: int = 2000, rtol: float = 1e-5, device=None, tuning=None) -> UnfoldResult:
+           eta: float = 0.02, iterations: int = 400, sweeps: int = 4, omega: float = 1.5, settle: int = 0,
+           tol: float = 1e-3, max_polish: int = 2000, rho: float = 0.999, rtol: float = 1e-5, device=None,
+           tuning=None) -> UnfoldResult:
     """Projected gradient ascent of the unfolding objective (see the module docstring).
 
     Parameters
@@ -361,13 +400,20 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
     sweeps : int
         Projection sweeps after each ascent step (default 4).
     omega : float
-        Over-relaxation of the averaged Jacobi sweeps, in ``(0, 2)`` (default 1.5).
+        Over-relaxation of the averaged Jacobi sweeps, in ``(0, 2)`` (default
+        1.5; the polish uses 1: the Chebyshev weights do the over-relaxation).
+    settle : int
+        Plain sweeps onto all the constraints after the ascent (default 0).
     tol : float
-        Final polish target: largest relative violation (default 1e-3),
-        checked every ``tuning.check_every`` sweeps (so the polish may run up
-        to that many sweeps past the first one that meets it).
+        Polish target: largest relative violation of the hard equality
+        constraints (default 1e-3), checked every ``tuning.check_every``
+        sweeps (so the polish may run up to that many sweeps past the first
+        one that meets it).
     max_polish : int
-        Most sweeps of the final polish (default 2000).
+        Most sweeps of the polish (default 2000).
+    rho : float
+        Spectral-radius estimate of the polish's Chebyshev semi-iteration,
+        in ``[0, 1)`` (default 0.999; 0: plain sweeps with ``omega``).
     rtol : float
         Stop the ascent early when the variance grew by less than
         ``rtol`` (relative) over 16 iterations (default 1e-5; negative: never).
@@ -390,13 +436,17 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
     n = len(X)
     if not 0 < omega < 2:
         raise ValueError(f"omega must lie in (0, 2), got {omega}")
-    if eta < 0 or iterations < 0 or sweeps < 0 or max_polish < 0 or tol <= 0:
-        raise ValueError("eta, iterations, sweeps and max_polish must be >= 0 and tol > 0")
+    if eta < 0 or iterations < 0 or sweeps < 0 or settle < 0 or max_polish < 0 or tol <= 0:
+        raise ValueError("eta, iterations, sweeps, settle and max_polish must be >= 0 and tol > 0")
+    if not 0 <= rho < 1:
+        raise ValueError(f"rho must lie in [0, 1), got {rho}")
     if len(constraints.pairs) and constraints.pairs.max() >= n:
         raise ValueError(f"a constraint names vertex {int(constraints.pairs.max())} of a {n}-vertex shape")
     A = sp.csr_matrix((n, n)) if A is None else sp.csr_matrix(A)
     dev = resolve_device(device)
     every = tuning.check_every
+    hard = hard_equalities(constraints)
+    w_pol = 1.0 if rho > 0 else omega
     if dev.is_warp and dev.name == "cpu" and (tuning.host_on_cpu or not warp_cpu_compiles()):
         proj = _HostProjector(constraints, n)
         Bh = None if B is None else np.asarray(B, dtype=np.float64)
@@ -411,13 +461,19 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
                 if v - last <= rtol * abs(last):
                     break
                 last = v
-        done, viol = 0, proj.violation(X)
+        for _ in range(settle):
+            X = proj.sweep(X, omega)
+        from ..kernels.unfold import chebyshev_weights
+
+        pol = _HostProjector(hard, n)
+        done, viol, prev = 0, pol.violation(X), X
         while viol > tol and done < max_polish:
-            for _ in range(min(every, max_polish - done)):
-                X = proj.sweep(X, omega)
-                done += 1
-            viol = proj.violation(X)
-        return UnfoldResult(X, viol, it, done, _variance(X), viol <= tol)
+            s = min(every, max_polish - done)
+            for wc in (chebyshev_weights(s, rho, done) if rho > 0 else np.ones(s)):
+                prev, X = X, prev + wc * (pol.sweep(X, w_pol) - prev)
+            done += s
+            viol = pol.violation(X)
+        return _result(X, hard, viol, it, done, tol)
     K = UnfoldKernel(X, A, B, *constraints.csr(n), device=dev, tuning=tuning)
     it, last = 0, _variance(X)
     while it < iterations:
@@ -429,6 +485,13 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
             if v - last <= rtol * abs(last):
                 break
             last = v
-    done, viol = K.project_until(tol, max_polish, omega)
-    X = K.positions()
-    return UnfoldResult(X, viol, it, done, _variance(X), viol <= tol)
+    K.project(settle, omega)
+    if len(hard.pairs) != len(constraints.pairs):
+        K = UnfoldKernel(K.positions(), sp.csr_matrix((n, n)), None, *hard.csr(n), device=dev, tuning=tuning)
+    done, viol = K.project_until(tol, max_polish, w_pol, rho)
+    return _result(K.positions(), hard, viol, it, done, tol)
+
+
+def _result(X, hard: DistanceConstraints, viol: float, it: int, done: int, tol: float) -> UnfoldResult:
+    mean = float(hard.violation(X).mean()) if len(hard.pairs) else 0.0
+    return UnfoldResult(X, viol, mean, it, done, _variance(X), viol <= tol)

@@ -22,7 +22,18 @@ One iteration of the unfolding solver on vertex positions ``X (n, 3) float32``:
    stored at both ends), so a sweep is deterministic: no atomics, the same
    order on every run.  A pair closer than ``1e-20`` (coincident vertices)
    has no direction and is skipped.
-3. **violation**: per vertex ``max_k |(|d| - clamp(|d|, lo, hi))| / lo_k``
+3. **Chebyshev-accelerated projection** (Wang 2015, "A Chebyshev
+   semi-iterative approach for accelerating projective and position-based
+   dynamics"): the same sweep ``xhat = J(X_k)`` followed by
+   ``X_{k+1} = w_k (xhat - X_{k-1}) + X_{k-1}`` (fused into the sweep),
+   ``w_k = 1`` for the first ``CHEB_DELAY`` sweeps, then
+   ``w = 2 / (2 - rho^2)`` and ``w <- 4 / (4 - rho^2 w)`` for an estimated
+   spectral radius ``rho`` of the plain sweep.  Used by
+   :meth:`UnfoldKernel.project_until` for the final projection onto the hard
+   constraints: the averaged Jacobi sweep is a diffusion whose slowest modes
+   (a limb-long stretch) decay by ``1 - O((h/length)^2)`` a sweep, which the
+   semi-iteration turns into ``1 - O(h/length)``.
+4. **violation**: per vertex ``max_k |(|d| - clamp(|d|, lo, hi))| / lo_k``
    (``lo_k > 0``; the caller drops zero-length constraints), reduced on the host.
 
 The centroid is a deterministic one-block reduction (fixed strides, a tile
@@ -45,7 +56,27 @@ from .device import opencl_context, opencl_program, resolve_device, warp
 wp = warp()
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["UnfoldTuning", "UnfoldKernel", "warp_cpu_compiles"]
+__all__ = ["UnfoldTuning", "UnfoldKernel", "warp_cpu_compiles", "chebyshev_weights", "CHEB_DELAY"]
+
+#: plain sweeps before the Chebyshev weights start (Wang 2015 waits for the iteration to settle)
+CHEB_DELAY = 10
+
+
+def chebyshev_weights(count: int, rho: float, start: int = 0) -> np.ndarray:
+    """The weights ``w_k`` of sweeps ``start .. start + count - 1`` of a Chebyshev semi-iteration.
+
+    ``w_k = 1`` for ``k < CHEB_DELAY``; ``w = 2 / (2 - rho^2)`` at ``k = CHEB_DELAY``;
+    then ``w <- 4 / (4 - rho^2 w)`` (tends to ``2 / (1 + sqrt(1 - rho^2))``).
+    ``rho = 0`` gives all ones (plain sweeps).
+    """
+    if not 0.0 <= rho < 1.0:
+        raise ValueError(f"rho must lie in [0, 1), got {rho}")
+    out = np.ones(start + count)
+    w = 1.0
+    for k in range(CHEB_DELAY, start + count):
+        w = 2.0 / (2.0 - rho * rho) if k == CHEB_DELAY else 4.0 / (4.0 - rho * rho * w)
+        out[k] = w
+    return out[start:]
 
 
 def warp_cpu_compiles() -> bool:
@@ -140,6 +171,27 @@ def _project(X: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32), nbr: 
 
 
 @wp.kernel
+def _project_cheb(X: wp.array(dtype=wp.vec3), P: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32),
+                  nbr: wp.array(dtype=wp.int32), lo: wp.array(dtype=wp.float32), hi: wp.array(dtype=wp.float32),
+                  w: wp.array(dtype=wp.float32), omega: wp.float32, wc: wp.float32, Y: wp.array(dtype=wp.vec3)):
+    # one Jacobi sweep xhat of X, then Y_i = wc (xhat_i - P_i) + P_i (P: the positions before X)
+    i = wp.tid()
+    xi = X[i]
+    acc = wp.vec3(0.0, 0.0, 0.0)
+    k0 = rowptr[i]
+    k1 = rowptr[i + 1]
+    for k in range(k0, k1):
+        d = X[nbr[k]] - xi
+        L = wp.length(d)
+        if L > 1.0e-20:
+            acc = acc + (0.5 * w[k] * _excess(L, lo[k], hi[k]) / L) * d
+    if k1 > k0:
+        xi = xi + (omega / wp.float32(k1 - k0)) * acc
+    p = P[i]
+    Y[i] = p + wc * (xi - p)
+
+
+@wp.kernel
 def _violation(X: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
                lo: wp.array(dtype=wp.float32), hi: wp.array(dtype=wp.float32), out: wp.array(dtype=wp.float32)):
     # out_i = max_k |excess_k| / lo_k over the constraints of vertex i
@@ -160,7 +212,7 @@ def _cl_kernels(index: int, wg: int) -> dict:
     import pyopencl as cl
 
     prg = opencl_program(index, "unfold.cl", MAX_WG=wg)
-    return {name: cl.Kernel(prg, name) for name in ("centroid", "ascent", "project", "violation")}
+    return {name: cl.Kernel(prg, name) for name in ("centroid", "ascent", "project", "project_cheb", "violation")}
 
 
 def _csr_i32(rowptr, idx, n: int, what: str):
@@ -207,8 +259,9 @@ class UnfoldKernel:
 
     Notes
     -----
-    Buffers are double-buffered on the device: each launch reads one and
-    writes the other, so a step or sweep never reads a half-updated vertex.
+    Positions live in three device buffers (current, output, and the
+    previous positions a Chebyshev sweep needs): each launch reads one and
+    writes another, so a step or sweep never reads a half-updated vertex.
     """
 
     def __init__(self, X, A, B, rowptr, nbr, lo, hi, w, *, device=None, tuning: UnfoldTuning | None = None):
@@ -249,7 +302,8 @@ class UnfoldKernel:
         self.K = K
         if dev.is_warp:
             d = dev.warp_name
-            self._X = [wp.array(X, dtype=wp.vec3, device=d), wp.empty(n, dtype=wp.vec3, device=d)]
+            self._X = [wp.array(X, dtype=wp.vec3, device=d), wp.empty(n, dtype=wp.vec3, device=d),
+                       wp.empty(n, dtype=wp.vec3, device=d)]
             self._c = wp.zeros(1, dtype=wp.vec3, device=d)
             self._A = [wp.array(v, device=d) for v in (arp, acol, aval)]
             self._B = wp.array(B, dtype=wp.vec3, device=d)
@@ -267,7 +321,8 @@ class UnfoldKernel:
                 a = np.ascontiguousarray(a)
                 return cl.Buffer(ctx, flags | mf.COPY_HOST_PTR, hostbuf=a if a.size else np.zeros(1, a.dtype))
 
-            self._X = [buf(X, mf.READ_WRITE), cl.Buffer(ctx, mf.READ_WRITE, size=max(X.nbytes, 4))]
+            self._X = [buf(X, mf.READ_WRITE), cl.Buffer(ctx, mf.READ_WRITE, size=max(X.nbytes, 4)),
+                       cl.Buffer(ctx, mf.READ_WRITE, size=max(X.nbytes, 4))]
             self._c = cl.Buffer(ctx, mf.READ_WRITE, size=16)
             self._A = [buf(v) for v in (arp, acol, aval)]
             self._B = buf(B)
@@ -275,7 +330,7 @@ class UnfoldKernel:
             self._viol = cl.Buffer(ctx, mf.READ_WRITE, size=4 * n)
 
     def _swap(self):
-        self._X.reverse()
+        self._X[0], self._X[1] = self._X[1], self._X[0]
 
     def step(self, eta: float, a: float) -> None:
         """One ascent step ``X <- X + eta (a (X - c) - A X + B)`` (``c`` recomputed first)."""
@@ -320,8 +375,22 @@ class UnfoldKernel:
         self._queue.finish()
         return float(out.max())
 
-    def project_until(self, tol: float, max_sweeps: int, omega: float) -> tuple[int, float]:
+    def _sweep_cheb(self, omega: float, wc: float) -> None:
+        # X[2] holds the positions before X[0]; the result goes to X[1]; then (prev, cur) <- (cur, new)
+        dev, n = self.device, self.n
+        if dev.is_warp:
+            wp.launch(_project_cheb, dim=n, inputs=[self._X[0], self._X[2], *self._C, float(omega), float(wc),
+                                                    self._X[1]], device=dev.warp_name)
+        else:
+            self._k["project_cheb"](self._queue, (n,), None, self._X[0], self._X[2], *self._C, np.float32(omega),
+                                    np.float32(wc), self._X[1], np.int32(n))
+        self._X = [self._X[1], self._X[2], self._X[0]]
+
+    def project_until(self, tol: float, max_sweeps: int, omega: float, rho: float = 0.0) -> tuple[int, float]:
         """Sweep until the violation is ``<= tol`` or ``max_sweeps`` sweeps ran.
+
+        ``rho > 0``: Chebyshev-accelerated sweeps (module docstring, item 3)
+        with that spectral-radius estimate; ``rho = 0``: plain sweeps.
 
         Returns
         -------
@@ -331,12 +400,26 @@ class UnfoldKernel:
             The violation at return.
         """
         done, v = 0, self.violation()
+        if rho > 0 and v > tol and max_sweeps > 0:
+            self._copy_current_to_prev()
         while v > tol and done < max_sweeps:
             s = min(self.tuning.check_every, max_sweeps - done)
-            self.project(s, omega)
+            if rho > 0:
+                for wc in chebyshev_weights(s, rho, done):
+                    self._sweep_cheb(omega, float(wc))
+            else:
+                self.project(s, omega)
             done += s
             v = self.violation()
         return done, v
+
+    def _copy_current_to_prev(self):
+        if self.device.is_warp:
+            wp.copy(self._X[2], self._X[0])
+        else:
+            import pyopencl as cl
+
+            cl.enqueue_copy(self._queue, self._X[2], self._X[0])
 
     def positions(self) -> np.ndarray:
         """The current positions, ``(n, 3) float64`` (synchronises)."""

@@ -62,7 +62,7 @@ __all__ = ["liu_form"]
 
 
 def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = True, global_iterations: int = 30,
-             iterations: int = 0, eta: float = 0.01, tol: float = 1e-2, max_polish: int = 300,
+             iterations: int = 0, eta: float = 0.01, settle: int = 300, tol: float = 1e-2, max_polish: int = 1000,
              lle_reg: float = 1e-3, device=None, tuning=None):
     """Liu et al.'s MVU canonical form of ``(V, F)``; see the module docstring.
 
@@ -94,7 +94,7 @@ def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = T
     if Q is not None:
         # explicit ascent is stable while eta * ||A|| stays below about 1
         eta = min(eta, 0.5 / max(float(abs(Q).sum(axis=1).max()), 1e-300))
-    res = unfold(X, cons, A=Q, a=1.0, eta=eta, iterations=iterations, tol=tol, max_polish=max_polish,
+    res = unfold(X, cons, A=Q, a=1.0, eta=eta, iterations=iterations, settle=settle, tol=tol, max_polish=max_polish,
                  device=device, tuning=tuning)
     return (res.X - res.X.mean(axis=0)) * r, res
 
@@ -103,7 +103,7 @@ def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = T
     "MVU solved in 3-D coordinates (projective-dynamics unfolding, then the projected-gradient kernel) instead of"
     " an SDP; 2-ring lower-bound constraints against folding"))
 def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = True, global_iterations: int = 30,
-        iterations: int = 0, eta: float = 0.01, tol: float = 1e-2, max_polish: int = 300,
+        iterations: int = 0, eta: float = 0.01, settle: int = 300, tol: float = 1e-2, max_polish: int = 1000,
         lle_reg: float = 1e-3, tuning=None, device=None):
     """Liu, Lian & Xiao (2017) maximum-variance-unfolding canonical form.
 
@@ -134,6 +134,6 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
         Non-algorithmic kernel knobs.
     """
     X, _ = liu_form(mesh.vertices, mesh.faces, alpha=alpha, kappa=kappa, two_ring=two_ring,
-                    global_iterations=global_iterations, iterations=iterations, eta=eta, tol=tol,
-                    max_polish=max_polish, lle_reg=lle_reg, device=device, tuning=tuning)
+                    global_iterations=global_iterations, iterations=iterations, eta=eta, settle=settle,
+                    tol=tol, max_polish=max_polish, lle_reg=lle_reg, device=device, tuning=tuning)
     return X

@@ -44,7 +44,7 @@ __all__ = ["yusuf_form"]
 
 
 def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5,
-               iterations: int = 0, eta: float = 0.01, tol: float = 1e-2, max_polish: int = 200,
+               iterations: int = 0, eta: float = 0.01, settle: int = 200, tol: float = 1e-2, max_polish: int = 1000,
                device=None, tuning=None):
     """Yusuf's (Sahillioglu & Kavan 2016) unfolded form of ``(V, F)``; see the module docstring.
 
@@ -69,7 +69,7 @@ def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending
         cons = DistanceConstraints.concat(edges, DistanceConstraints.from_lengths(P, lp, stiffness=bending))
     X = arap_local_global(Vn, F, kappa=kappa, iterations=global_iterations)
     X = X * edge_scale(X, edges.pairs, edges.lo)
-    res = unfold(X, cons, a=1.0, eta=eta, iterations=iterations, tol=tol, max_polish=max_polish,
+    res = unfold(X, cons, a=1.0, eta=eta, iterations=iterations, settle=settle, tol=tol, max_polish=max_polish,
                  device=device, tuning=tuning)
     return (res.X - res.X.mean(axis=0)) * r, res
 
@@ -78,7 +78,7 @@ def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending
     "surface ARAP (cotangent FE) regulariser instead of a tetrahedral FEM; spread pushed by local/global solves,"
     " edges restored by the projected-gradient kernel"))
 def yusuf(mesh: Mesh, *, kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5, iterations: int = 0,
-          eta: float = 0.01, tol: float = 1e-2, max_polish: int = 200, tuning=None, device=None):
+          eta: float = 0.01, settle: int = 200, tol: float = 1e-2, max_polish: int = 1000, tuning=None, device=None):
     """Sahillioglu & Kavan (2016) unfolding canonical form, on the surface.
 
     Parameters
@@ -96,5 +96,5 @@ def yusuf(mesh: Mesh, *, kappa: float = 0.3, global_iterations: int = 20, bendin
     tuning : UnfoldTuning, optional
     """
     X, _ = yusuf_form(mesh.vertices, mesh.faces, kappa=kappa, global_iterations=global_iterations, bending=bending,
-                      iterations=iterations, eta=eta, tol=tol, max_polish=max_polish, device=device, tuning=tuning)
+                      iterations=iterations, eta=eta, settle=settle, tol=tol, max_polish=max_polish, device=device, tuning=tuning)
     return X

@@ -61,6 +61,27 @@ __kernel void project(__global const float *X, __global const int *rowptr, __glo
     vstore3(xi, i, Y);
 }
 
+__kernel void project_cheb(__global const float *X, __global const float *P, __global const int *rowptr,
+                           __global const int *nbr, __global const float *lo, __global const float *hi,
+                           __global const float *w, const float omega, const float wc, __global float *Y,
+                           const int n)
+{
+    // one Jacobi sweep xhat of X, then Y_i = wc (xhat_i - P_i) + P_i (P: the positions before X)
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    float3 xi = vload3(i, X);
+    float3 acc = (float3)(0.0f);
+    const int k0 = rowptr[i], k1 = rowptr[i + 1];
+    for (int k = k0; k < k1; ++k) {
+        const float3 d = vload3(nbr[k], X) - xi;
+        const float L = sqrt(dot(d, d));
+        if (L > 1.0e-20f) acc += (0.5f * w[k] * excess(L, lo[k], hi[k]) / L) * d;
+    }
+    if (k1 > k0) xi += (omega / (float)(k1 - k0)) * acc;
+    const float3 p = vload3(i, P);
+    vstore3(p + wc * (xi - p), i, Y);
+}
+
 __kernel void violation(__global const float *X, __global const int *rowptr, __global const int *nbr,
                         __global const float *lo, __global const float *hi, __global float *out, const int n)
 {
