@@ -28,6 +28,8 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--codebooks", type=int, default=3)
     ap.add_argument("--no-cmbof", action="store_true", help="edge error and pose residual only")
+    ap.add_argument("--skip-original", action="store_true",
+                    help="no CM-BOF of the originals (the same for every method: bench/results/tune_euclidean_*)")
     ap.add_argument("--out", default="bench/results")
     args = ap.parse_args()
     param = args.param or ("kappa" if args.method == "yusuf" else "alpha")
@@ -35,7 +37,7 @@ def main():
     fixed = {k: float(v) for k, v in (s.split("=", 1) for s in args.set)}
     run_grid(args.method, param, [float(v) for v in values.split(",")], device=args.device, variant=args.variant,
              n_codebooks=args.codebooks, cmbof=not args.no_cmbof, out=args.out, fixed=fixed,
-             command="python " + " ".join(sys.argv))
+             command="python " + " ".join(sys.argv), score_original=not args.skip_original)
 
 
 if __name__ == "__main__":

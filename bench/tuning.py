@@ -61,13 +61,13 @@ def cmbof_scores(meshes, labels, *, device, n_codebooks):
 
 
 def run_grid(method, param, values, *, device="cpu", variant=None, n_codebooks=3, cmbof=True,
-             out="bench/results", fixed=None, command=""):
+             out="bench/results", fixed=None, command="", score_original=True):
     fixed = dict(fixed or {})
     ds = load_dataset("synthetic", variant=variant, progress=False)
     pairs = pose_pairs(ds)
     rows = [{"value": None, "label": "original", "edge_mean": 0.0, "edge_worst_mesh": 0.0, "edge_max": 0.0,
              "pose_residual": float(np.mean([pose_residual(a, b) for a, b in pairs]))}]
-    if cmbof:
+    if cmbof and score_original:
         rows[0].update(cmbof_scores(ds.meshes, ds.labels, device=device, n_codebooks=n_codebooks))
     print(rows[0], flush=True)
     for v in values:
@@ -101,7 +101,7 @@ def run_grid(method, param, values, *, device="cpu", variant=None, n_codebooks=3
         cells = ["original" if r["value"] is None else f"{r['value']:g}"]
         cells += [f"{r[c]:.4f}" for c in cols[1:]]
         if cmbof:
-            cells += [f"{r[k]:.4f} ± {r[k + '_sd']:.4f}" for k in METRICS]
+            cells += [f"{r[k]:.4f} ± {r[k + '_sd']:.4f}" if k in r else "-" for k in METRICS]
         lines.append("| " + " | ".join(cells) + " |")
     (outp / f"{stem}.md").write_text(head + "\n".join(lines) + "\n")
     (outp / f"{stem}.json").write_text(json.dumps({"param": param, "fixed": fixed, "rows": rows}, indent=1))

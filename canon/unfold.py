@@ -376,7 +376,7 @@ def _variance(X: np.ndarray) -> float:
 
 def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None, B=None, a: float = 1.0,
            eta: float = 0.02, iterations: int = 400, sweeps: int = 4, omega: float = 1.5, settle: int = 0,
-           tol: float = 1e-3, max_polish: int = 2000, rho: float = 0.999, rtol: float = 1e-5, device=None,
+           tol: float = 1e-3, max_polish: int = 2000, rho: float = 0.995, rtol: float = 1e-5, device=None,
            tuning=None) -> UnfoldResult:
     """Projected gradient ascent of the unfolding objective (see the module docstring).
 
@@ -413,7 +413,8 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
         Most sweeps of the polish (default 2000).
     rho : float
         Spectral-radius estimate of the polish's Chebyshev semi-iteration,
-        in ``[0, 1)`` (default 0.999; 0: plain sweeps with ``omega``).
+        in ``[0, 1)`` (default 0.995; 0: plain sweeps with ``omega``; 0.999 overshoots
+        into another configuration from a strip folded by 150 degrees).
     rtol : float
         Stop the ascent early when the variance grew by less than
         ``rtol`` (relative) over 16 iterations (default 1e-5; negative: never).

@@ -7,8 +7,8 @@ import pytest
 import scipy.sparse as sp
 
 from canonforms.canon.meshops import icosphere
-from canonforms.canon.unfold import (DistanceConstraints, bending_pairs, edge_constraints, host_step, host_sweep,
-                                     lle_penalty, lle_weights, pair_spread_matrix, two_ring_pairs, unfold)
+from canonforms.canon.unfold import (DistanceConstraints, bending_pairs, edge_constraints, hard_equalities,
+                                     host_chebyshev, host_step, host_sweep, lle_penalty, lle_weights, pair_spread_matrix, two_ring_pairs, unfold)
 from canonforms.kernels.unfold import UnfoldKernel, UnfoldTuning
 
 from conftest import needs_warp_cpu
@@ -85,6 +85,49 @@ def test_projection_reaches_tolerance(device, rng):
     assert viol <= 1e-4 and sweeps < 5000
     # the host-side check agrees: every edge constraint holds to the stated tolerance
     assert c.violation(K.positions()).max() <= 1e-4 * 1.01
+
+
+def test_chebyshev_sweeps_match_numpy(device, rng):
+    V, F = icosphere(2)
+    c = edge_constraints(V, F)
+    X = V + 0.01 * rng.standard_normal(V.shape)
+    K = _kernel(X, c, device=device)
+    sweeps, _ = K.project_until(1e-12, 40, 1.0, rho=0.99)  # 40 sweeps: 10 plain, 30 weighted
+    ref = host_chebyshev(X, c, 1.0, 0.99, 40)
+    assert sweeps == 40
+    assert np.abs(K.positions() - ref).max() < 40 * F32 * np.abs(ref).max()
+
+
+def test_chebyshev_projection_reaches_tolerance_sooner(device, rng):
+    # a long strip stretched by 5 % along its length: the slow, limb-long mode of the plain sweeps
+    V, F = _strip(k=80)
+    c = edge_constraints(V, F)
+    X = V * np.array([1.05, 1.0, 1.0]) + 1e-3 * rng.standard_normal(V.shape)
+    plain, v0 = _kernel(X, c, device=device).project_until(1e-3, 20000, 1.5)
+    K = _kernel(X, c, device=device)
+    cheb, v1 = K.project_until(1e-3, 20000, 1.0, rho=0.999)
+    assert v0 <= 1e-3 and v1 <= 1e-3 and cheb < plain / 3
+    # the host-side check agrees: every edge holds to the stated tolerance
+    assert c.violation(K.positions()).max() <= 1e-3 * 1.01
+
+
+def test_polish_keeps_only_the_hard_equalities(device, rng):
+    V, F = icosphere(2)
+    n = len(V)
+    E = edge_constraints(V, F)
+    P = bending_pairs(F)
+    lp = np.linalg.norm(V[P[:, 1]] - V[P[:, 0]], axis=1)
+    P2 = two_ring_pairs(F, n)
+    lo2 = np.linalg.norm(V[P2[:, 1]] - V[P2[:, 0]], axis=1)
+    # springs that disagree with the edges (rest 20 % shorter) and lower bounds: left out of the polish
+    c = DistanceConstraints.concat(E, DistanceConstraints.from_lengths(P, 0.8 * lp, stiffness=0.5),
+                                   DistanceConstraints.from_lengths(P2, lo2, lower_only=True))
+    h = hard_equalities(c)
+    assert len(h.pairs) == len(E.pairs)
+    r = unfold(V + 0.01 * rng.standard_normal(V.shape), c, iterations=0, settle=50, tol=1e-3, device=device,
+               tuning=WARP_KERNEL)
+    assert r.converged and r.violation <= 1e-3 and E.violation(r.X).max() <= 1e-3 * 1.01
+    assert r.mean_violation == pytest.approx(float(E.violation(r.X).mean()), rel=1e-6, abs=1e-7)
 
 
 def test_deterministic(device, rng):

@@ -32,8 +32,8 @@ def test_form_pose_and_edges(pair, method):
     f0, f1 = canonical_form(m0, method, device=DEV), canonical_form(m1, method, device=DEV)
     for m, f in ((m0, f0), (m1, f1)):
         assert np.array_equal(f.faces, m.faces) and np.all(np.isfinite(f.vertices))
-        # edge lengths kept on average to 15 % (the projection stops at its sweep cap on articulated shapes)
-        assert edge_length_distortion(m, f)["mean"] < 0.15
+        # edge lengths kept on average to 1 % (the polish, see test_rows_polish_holds_every_edge)
+        assert edge_length_distortion(m, f)["mean"] < 0.01
     # the pose is (largely) taken out: the two forms are closer than the two inputs
     assert pose_residual(f0, f1) < 0.5 * pose_residual(m0, m1)
 
@@ -45,6 +45,34 @@ def test_sample_of_the_data_set(method, cls, subject, pose):
     f = canonical_form(m, method, device=DEV)
     assert np.array_equal(f.faces, m.faces) and np.all(np.isfinite(f.vertices))
     assert edge_length_distortion(m, f)["mean"] < 0.15
+
+
+@pytest.mark.parametrize("method", ["yusuf", "liu"])
+def test_rows_polish_holds_every_edge(device, pair, method):
+    """After the polish the edges hold to the rows' stated tolerance, on every backend.
+
+    Stated (module docstrings): mean relative edge error <= 5e-3 and largest
+    <= 0.1 (the 1e-2 target of ``tol`` is met on average, not on every edge:
+    a closed surface is rigid, module canon.unfold).  Before the polish
+    (``max_polish=0``) the same forms are 10-20 times further off.
+    """
+    from canonforms.canon.methods.liu import liu_form
+    from canonforms.canon.methods.yusuf import yusuf_form
+    from canonforms.canon.quality import unique_edges
+
+    form = {"yusuf": yusuf_form, "liu": liu_form}[method]
+    V, F = pair[0].vertices, pair[0].faces
+    E = unique_edges(F)
+    L0 = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
+    X, info = form(V, F, device=device)
+    err = np.abs(np.linalg.norm(X[E[:, 1]] - X[E[:, 0]], axis=1) - L0) / L0
+    assert np.all(np.isfinite(X))
+    assert err.mean() <= 5e-3 and err.max() <= 0.1
+    # the reported violation is the measured one (relative to the input's scale: the form is not rescaled)
+    assert info.violation == pytest.approx(err.max(), rel=1e-3, abs=1e-5)
+    X0, info0 = form(V, F, device=device, max_polish=0)
+    err0 = np.abs(np.linalg.norm(X0[E[:, 1]] - X0[E[:, 0]], axis=1) - L0) / L0
+    assert err0.mean() > 5 * err.mean() and info0.polish_sweeps == 0
 
 
 def test_yusuf_topo_noise_is_finite():

@@ -20,9 +20,13 @@ Here it is solved in 3-D coordinates in two stages:
    best restores the edge lengths;
 2. **projected-gradient refinement** (the kernel,
    :func:`canonforms.canon.unfold.unfold`): ``iterations`` ascent steps on
-   ``variance - alpha |(I - W) X|^2`` (none by default), then Jacobi
-   projection onto the edge equalities and the 2-ring lower bounds until the
-   largest relative violation is ``<= tol`` or ``max_polish`` sweeps ran.
+   ``variance - alpha |(I - W) X|^2`` (none by default), ``settle`` Jacobi
+   sweeps onto the edge equalities and the 2-ring lower bounds, then the
+   polish: Chebyshev-accelerated sweeps onto the edges alone until the
+   largest relative edge error is ``<= tol`` or ``max_polish`` sweeps ran.
+   (The lower bounds stay out of the polish: on the regions the large-scale
+   stage compressed they disagree with the edges, and with them in, the
+   averaged sweeps end at a compromise with 10-20 % edge errors.)
 
 Constraints beyond the 1-ring (stage 2): every pair of vertices two edges
 apart may not come closer than it is on the input (a lower bound, not an
@@ -37,8 +41,10 @@ has no restoring force, and with the spread term it would grow without limit.
 Edge lengths are kept approximately, not exactly: a closed triangulated
 surface is generically rigid in 3-D (Gluck 1975), so any unfolding of a
 closed mesh stretches some edges; ``kappa`` trades unfolding against edge
-distortion, and the projection of stage 2 usually ends at its sweep cap on
-articulated shapes.  The paper's SDP has the same trade hidden in its
+distortion.  After the polish the mean relative edge error is ``<= 5e-3``
+and the largest ``<= 0.1`` (tests/test_unfold_methods.py, every backend;
+the ``tol = 1e-2`` target is met on average, not on every edge, for the
+rigidity reason of :mod:`canonforms.canon.unfold`).  The paper's SDP has the same trade hidden in its
 projection of a high-dimensional solution to 3-D.
 
 Departures from the paper, all stated: coordinates instead of an SDP; the
@@ -118,15 +124,16 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
         Add the 2-ring lower-bound constraints (default True).
     global_iterations : int
         Local/global iterations of the large-scale stage (default 30).
-    iterations, eta, tol, max_polish :
+    iterations, eta, settle, tol, max_polish :
         Projected-gradient refinement: ascent iterations (default 0: the
         variance ascent of the kernel is a pure dilation that its Jacobi sweeps
         undo only slowly, so by default the kernel only projects the
         large-scale result onto the constraints), step (default 0.01 on the
         shape scaled to unit RMS radius, capped at ``0.5 / ||A||_inf``),
-        target largest relative constraint violation (default 1e-2) and most
-        projection sweeps (default 300).  The projection stops at whichever
-        comes first; on articulated meshes it usually stops at the sweep cap
+        ``settle``: sweeps onto edges and 2-ring bounds (default 300);
+        ``tol``: target largest relative edge error of the polish (default
+        1e-2); ``max_polish``: most polish sweeps (default 1000).  The polish
+        stops at whichever comes first; on articulated meshes at the sweep cap
         (the form is then returned as it stands, see ``info.converged``).
     lle_reg : float
         Gram-matrix regularisation of the LLE weights, relative to its trace (default 1e-3).

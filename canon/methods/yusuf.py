@@ -17,15 +17,22 @@ surface, so the volumetric variant is not provided):
    ``mu = kappa * lambda_2`` of the stiffness matrix;
 2. the uniform scale that best restores the edge lengths;
 3. **constraint projection** by the projected-gradient kernel
-   (:func:`canonforms.canon.unfold.unfold`): every edge keeps its length
-   (hard) and every pair of vertices opposite an interior edge keeps its
-   distance as a spring of stiffness ``bending`` (the mass-spring surrogate of
-   the FE bending stiffness), until the largest relative violation is
-   ``<= tol`` or ``max_polish`` sweeps ran.
+   (:func:`canonforms.canon.unfold.unfold`): ``settle`` Jacobi sweeps in
+   which every edge keeps its length (hard) and every pair of vertices
+   opposite an interior edge keeps its distance as a spring of stiffness
+   ``bending`` (the mass-spring surrogate of the FE bending stiffness);
+   then the polish, Chebyshev-accelerated sweeps onto the edges alone,
+   until the largest relative edge error is ``<= tol`` or ``max_polish``
+   sweeps ran.
 
-Edge lengths are kept approximately (a closed surface is rigid in 3-D, so
-unfolding must stretch some edges; ``kappa`` sets the trade, see
-:mod:`canonforms.canon.methods.liu`).  Works on any mesh whose edge graph is
+Edge tolerance: the polish brings the mean relative edge error to
+``<= 5e-3`` and the largest to ``<= 0.1`` (tests/test_unfold_methods.py,
+every backend); the ``tol = 1e-2`` target is met on average, not on every
+edge: a closed surface is generically rigid (Gluck 1975), so an unfolded
+pose has no exact-length surface near it and the polish ends in a
+least-squares state with a few edges at several per cent
+(``info.violation``; the spread of the large-scale stage sets how far,
+``kappa``).  Works on any mesh whose edge graph is
 connected (non-manifold and non-watertight input included: the energy is a
 sum over edges); a disconnected mesh raises ``ValueError``.  No random
 numbers: deterministic.
@@ -90,9 +97,9 @@ def yusuf(mesh: Mesh, *, kappa: float = 0.3, global_iterations: int = 20, bendin
         Local/global ARAP iterations (default 20).
     bending : float
         Stiffness of the bending springs (default 0.5).
-    iterations, eta, tol, max_polish :
+    iterations, eta, settle, tol, max_polish :
         As in :func:`canonforms.canon.methods.liu.liu` (defaults 0, 0.01,
-        1e-2 and 200 sweeps).
+        200 sweeps, 1e-2 and 1000 sweeps).
     tuning : UnfoldTuning, optional
     """
     X, _ = yusuf_form(mesh.vertices, mesh.faces, kappa=kappa, global_iterations=global_iterations, bending=bending,
