@@ -37,7 +37,7 @@ import scipy.sparse.linalg as spla
 from .operators import cotan_laplacian
 from .quality import unique_edges
 
-__all__ = ["fiedler_value", "best_rotations", "distance_local_global", "arap_local_global"]
+__all__ = ["fiedler_value", "best_rotations", "distance_local_global", "arap_local_global", "arap_edges_local_global"]
 
 #: squarings of the shifted Horn matrix: the power ``2**_SQUARINGS`` it is raised to
 _SQUARINGS = 8
@@ -197,11 +197,27 @@ def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30
     X : (n, 3) float64, centred.
     """
     V = np.asarray(V, dtype=np.float64)
-    n = len(V)
     E = unique_edges(F)
     i, j = E[:, 0], E[:, 1]
     Lc = cotan_laplacian(V, F).tocsr()
-    w = np.maximum(-np.asarray(Lc[i, j]).ravel(), 0.0)
+    w = -np.asarray(Lc[i, j]).ravel()
+    return arap_edges_local_global(V, E, w, X0=X0, kappa=kappa, iterations=iterations)
+
+
+def arap_edges_local_global(V, E, w, *, X0=None, kappa: float = 0.3, iterations: int = 30) -> np.ndarray:
+    """:func:`arap_local_global` over any element graph: edges ``E (e, 2)`` with stiffness weights ``w (e,)``.
+
+    The surface row passes the cotangent weights of the triangles; the
+    volumetric one (:mod:`canonforms.canon.tet`) the off-diagonal of the
+    linear finite-element stiffness matrix of a tetrahedral mesh.  Negative
+    weights are clamped to 0 (zero weights to ``1e-3`` of the mean), which
+    keeps the system PSD.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    n = len(V)
+    E = np.asarray(E, dtype=np.int64)
+    i, j = E[:, 0], E[:, 1]
+    w = np.maximum(np.asarray(w, dtype=np.float64), 0.0)
     w = np.where(w > 0, w, 1e-3 * (w.mean() if w.any() else 1.0))
     Wm = sp.coo_matrix((np.r_[w, w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
     S = (sp.diags(np.asarray(Wm.sum(axis=1)).ravel()) - Wm).tocsr()

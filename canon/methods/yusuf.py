@@ -6,15 +6,21 @@ finite-element regulariser that keeps the shape locally rigid.  It uses no
 geodesic distances, so a fused limb (topological noise) changes only the
 surface near the fusion, not the whole metric.
 
-Implementation, on the **surface** (the paper regularises a tetrahedral mesh
-of the volume; no well-kept non-GPL tetrahedraliser that keeps the surface
-vertices is a dependency here: TetGen is AGPL and TetWild re-meshes the
-surface, so the volumetric variant is not provided):
+The paper regularises a tetrahedral mesh of the volume.  ``volume="tet"``
+does so where the optional extra ``tet`` is installed (pytetwild, MPL-2.0:
+fTetWild; TetGen is AGPL and stays out): the volume is meshed
+(:func:`canonforms.canon.tet.tetrahedralize`; fTetWild re-meshes the
+surface), every input vertex is embedded in it by barycentric coordinates
+(:func:`canonforms.canon.tet.embed`) and follows the tets.
+``volume="surface"`` regularises the surface itself; ``"auto"`` (default)
+takes ``"tet"`` where the extra is importable, else ``"surface"``.
 
-1. **large-scale unfolding** (:func:`canonforms.canon.unfold_global.arap_local_global`):
+1. **large-scale unfolding** (:func:`canonforms.canon.unfold_global.arap_edges_local_global`):
    local/global minimisation of the as-rigid-as-possible energy with
-   cotangent (linear FE) weights minus ``mu`` times the spread,
-   ``mu = kappa * lambda_2`` of the stiffness matrix;
+   linear FE weights (the surface's cotangent weights, or the tet mesh's
+   stiffness matrix) minus ``mu`` times the spread,
+   ``mu = kappa * lambda_2`` of the stiffness matrix; on a tet mesh the
+   surface vertices are then read off their tets;
 2. the uniform scale that best restores the edge lengths;
 3. **constraint projection** by the projected-gradient kernel
    (:func:`canonforms.canon.unfold.unfold`): ``settle`` Jacobi sweeps in
@@ -45,12 +51,13 @@ import numpy as np
 from ..mesh import Mesh
 from ..registry import register
 from ..unfold import DistanceConstraints, bending_pairs, edge_constraints, edge_scale, normalise_rms, unfold
-from ..unfold_global import arap_local_global
+from ..tet import embed, have_tetwild, tet_edges_and_weights, tetrahedralize
+from ..unfold_global import arap_edges_local_global, arap_local_global
 
 __all__ = ["yusuf_form"]
 
 
-def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5,
+def yusuf_form(V, F, *, volume: str = "auto", kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5,
                iterations: int = 0, eta: float = 0.01, settle: int = 200, tol: float = 1e-2, max_polish: int = 1000,
                device=None, tuning=None):
     """Yusuf's (Sahillioglu & Kavan 2016) unfolded form of ``(V, F)``; see the module docstring.
@@ -66,6 +73,10 @@ def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending
         raise ValueError(f"kappa must lie in [0, 1), got {kappa}")
     if not 0 < bending <= 1:
         raise ValueError(f"bending must lie in (0, 1], got {bending}")
+    if volume not in ("auto", "surface", "tet"):
+        raise ValueError(f"volume must be 'auto', 'surface' or 'tet', got {volume!r}")
+    if volume == "auto":
+        volume = "tet" if have_tetwild() else "surface"
     X, r = normalise_rms(np.asarray(V, dtype=np.float64))
     Vn = X.copy()
     edges = edge_constraints(Vn, F)
@@ -74,7 +85,12 @@ def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending
     if len(P):
         lp = np.linalg.norm(Vn[P[:, 1]] - Vn[P[:, 0]], axis=1)
         cons = DistanceConstraints.concat(edges, DistanceConstraints.from_lengths(P, lp, stiffness=bending))
-    X = arap_local_global(Vn, F, kappa=kappa, iterations=global_iterations)
+    if volume == "tet":
+        P, T = tetrahedralize(Vn, F)
+        Et, wt = tet_edges_and_weights(P, T)
+        X = embed(Vn, P, T) @ arap_edges_local_global(P, Et, wt, kappa=kappa, iterations=global_iterations)
+    else:
+        X = arap_local_global(Vn, F, kappa=kappa, iterations=global_iterations)
     X = X * edge_scale(X, edges.pairs, edges.lo)
     res = unfold(X, cons, a=1.0, eta=eta, iterations=iterations, settle=settle, tol=tol, max_polish=max_polish,
                  device=device, tuning=tuning)
@@ -84,12 +100,15 @@ def yusuf_form(V, F, *, kappa: float = 0.3, global_iterations: int = 20, bending
 @register("yusuf", label="Yusuf", approximation=(
     "surface ARAP (cotangent FE) regulariser instead of a tetrahedral FEM; spread pushed by local/global solves,"
     " edges restored by the projected-gradient kernel"))
-def yusuf(mesh: Mesh, *, kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5, iterations: int = 0,
+def yusuf(mesh: Mesh, *, volume: str = "auto", kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5, iterations: int = 0,
           eta: float = 0.01, settle: int = 200, tol: float = 1e-2, max_polish: int = 1000, tuning=None, device=None):
     """Sahillioglu & Kavan (2016) unfolding canonical form, on the surface.
 
     Parameters
     ----------
+    volume : {"auto", "surface", "tet"}
+        FE regulariser on the surface or on a tetrahedral mesh of the volume
+        (module docstring; "tet" needs the extra ``tet`` and a closed surface).
     kappa : float
         Spread weight as a fraction of the stiffness matrix's smallest
         non-zero eigenvalue (default 0.3; in ``[0, 1)``).
@@ -102,6 +121,6 @@ def yusuf(mesh: Mesh, *, kappa: float = 0.3, global_iterations: int = 20, bendin
         200 sweeps, 1e-2 and 1000 sweeps).
     tuning : UnfoldTuning, optional
     """
-    X, _ = yusuf_form(mesh.vertices, mesh.faces, kappa=kappa, global_iterations=global_iterations, bending=bending,
+    X, _ = yusuf_form(mesh.vertices, mesh.faces, volume=volume, kappa=kappa, global_iterations=global_iterations, bending=bending,
                       iterations=iterations, eta=eta, settle=settle, tol=tol, max_polish=max_polish, device=device, tuning=tuning)
     return X
