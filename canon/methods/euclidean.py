@@ -25,13 +25,15 @@ form.  Every other pair has weight 0.
 Choices where the paper leaves a gap (documented, deterministic):
 
 * ``beta`` *(not given in the paper)* was tuned on the built-in data set
-  (``docs/perf_euclidean.md`` gives the search and its effect): a smaller
-  beta straightens the pose more (lower pose residual between two poses of
-  one subject) but stretches the edges.  The default of each row is the
-  smallest beta of the search whose mean relative edge-length error stays
-  within 5% (the method's premise is that edges keep their length):
-  ``BETA_RANDOM = 10``, ``BETA_NORMALISED = 300`` (the normalised row divides
-  the edge weights by the number of edges, hence the larger value).
+  (``bench/tune_euclidean.py``; ``docs/perf_euclidean.md`` gives the search
+  and its effect): a smaller beta straightens the pose more (lower pose
+  residual between two poses of one subject) but stretches the edges.  The
+  default of each row is the best CM-BOF FT / DCG of the search over 3
+  codebook seeds where it beats the others by more than their spread, else
+  the previous default: ``BETA_RANDOM = 30`` (grid 3, 10, 30),
+  ``BETA_NORMALISED = 300`` (grid 100, 300, 1000: 1000 within the spread,
+  kept; the normalised row divides the edge weights by the number of edges,
+  hence the larger value).
 * Edge lengths below ``1e-3`` of the mean edge length are clamped to that for
   the weight only (a zero-length edge would get an infinite weight).
 * Disconnected meshes: each connected component gets its own feature points
@@ -61,7 +63,7 @@ from ..sparse_mds import SOLVERS, sparse_smacof
 __all__ = ["feature_points", "euclidean_pairs", "euclidean_embedding", "BETA_RANDOM", "BETA_NORMALISED"]
 
 #: default ``beta`` of ``euclidean_random`` (tuned on the built-in data set; docs/perf_euclidean.md)
-BETA_RANDOM = 10.0
+BETA_RANDOM = 30.0
 #: default ``beta`` of ``euclidean_normalised`` (tuned on the built-in data set; docs/perf_euclidean.md)
 BETA_NORMALISED = 300.0
 #: feature-pair target distance (Pickup et al. 2015), in units of the max radius

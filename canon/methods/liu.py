@@ -41,14 +41,17 @@ has no restoring force, and with the spread term it would grow without limit.
 Edge lengths are kept approximately, not exactly: a closed triangulated
 surface is generically rigid in 3-D (Gluck 1975), so any unfolding of a
 closed mesh stretches some edges; ``kappa`` trades unfolding against edge
-distortion.  After the polish the mean relative edge error is ``<= 5e-3``
-and the largest ``<= 0.1`` (tests/test_unfold_methods.py, every backend;
-the ``tol = 1e-2`` target is met on average, not on every edge, for the
-rigidity reason of :mod:`canonforms.canon.unfold`).  The paper's SDP has the same trade hidden in its
+distortion.  After the polish the 1,000-vertex test humanoid's edges hold
+to a mean relative error ``<= 5e-3`` and a largest ``<= 0.1``
+(tests/test_unfold_methods.py, every backend); over the built-in data set
+the mean is 1.1 %, the worst mesh's mean 3.0 % and the largest single edge
+0.55 (docs/perf_unfold.md).  The ``tol = 1e-2`` target is met on average,
+not on every edge, for the rigidity reason of :mod:`canonforms.canon.unfold`.  The paper's SDP has the same trade hidden in its
 projection of a high-dimensional solution to 3-D.
 
 Departures from the paper, all stated: coordinates instead of an SDP; the
-2-ring lower bounds; ``alpha`` and ``kappa`` are untuned defaults.  Needs no
+2-ring lower bounds; ``kappa`` is an untuned default (``alpha`` was searched,
+see :func:`liu`).  Needs no
 geodesics; no random numbers (deterministic).  A mesh whose edge graph is
 disconnected raises ``ValueError`` (the spread would separate the components
 without bound).
@@ -117,6 +120,9 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
     ----------
     alpha : float
         Weight of the LLE reconstruction term (default 1; 0 is plain MVU).
+        Searched on the built-in data set (0.3, 1, 3; ``bench/tune_unfold.py``,
+        docs/perf_unfold.md): CM-BOF FT / DCG, edge error and pose residual
+        differ by less than their spread over 3 codebook seeds, so 1 stays.
     kappa : float
         Spread weight of the large-scale stage, as a fraction of the smallest
         non-zero eigenvalue of its system (default 0.3; in ``[0, 1)``).

@@ -31,14 +31,16 @@ takes ``"tet"`` where the extra is importable, else ``"surface"``.
    until the largest relative edge error is ``<= tol`` or ``max_polish``
    sweeps ran.
 
-Edge tolerance: the polish brings the mean relative edge error to
-``<= 5e-3`` and the largest to ``<= 0.1`` (tests/test_unfold_methods.py,
-every backend); the ``tol = 1e-2`` target is met on average, not on every
-edge: a closed surface is generically rigid (Gluck 1975), so an unfolded
-pose has no exact-length surface near it and the polish ends in a
-least-squares state with a few edges at several per cent
-(``info.violation``; the spread of the large-scale stage sets how far,
-``kappa``).  Works on any mesh whose edge graph is
+Edge tolerance: the polish holds every edge of the 1,000-vertex test
+humanoid to a mean relative error ``<= 5e-3`` and a largest ``<= 0.1``
+(tests/test_unfold_methods.py, every backend); over the built-in data set
+the mean is 0.8 %, the worst mesh's mean 2.2 % and the largest single edge
+0.45 (docs/perf_unfold.md).  The ``tol = 1e-2`` target is met on average,
+not on every edge: a closed surface is generically rigid (Gluck 1975), so
+an unfolded pose has no exact-length surface near it and the polish ends in
+a least-squares state with a few edges at several per cent
+(``info.violation``; the spread of the large-scale stage, ``kappa``, sets
+how far).  Works on any mesh whose edge graph is
 connected (non-manifold and non-watertight input included: the energy is a
 sum over edges); a disconnected mesh raises ``ValueError``.  No random
 numbers: deterministic.
@@ -57,7 +59,7 @@ from ..unfold_global import arap_edges_local_global, arap_local_global
 __all__ = ["yusuf_form"]
 
 
-def yusuf_form(V, F, *, volume: str = "auto", kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5,
+def yusuf_form(V, F, *, volume: str = "auto", kappa: float = 0.6, global_iterations: int = 20, bending: float = 0.5,
                iterations: int = 0, eta: float = 0.01, settle: int = 200, tol: float = 1e-2, max_polish: int = 1000,
                device=None, tuning=None):
     """Yusuf's (Sahillioglu & Kavan 2016) unfolded form of ``(V, F)``; see the module docstring.
@@ -100,7 +102,7 @@ def yusuf_form(V, F, *, volume: str = "auto", kappa: float = 0.3, global_iterati
 @register("yusuf", label="Yusuf", approximation=(
     "surface ARAP (cotangent FE) regulariser instead of a tetrahedral FEM; spread pushed by local/global solves,"
     " edges restored by the projected-gradient kernel"))
-def yusuf(mesh: Mesh, *, volume: str = "auto", kappa: float = 0.3, global_iterations: int = 20, bending: float = 0.5, iterations: int = 0,
+def yusuf(mesh: Mesh, *, volume: str = "auto", kappa: float = 0.6, global_iterations: int = 20, bending: float = 0.5, iterations: int = 0,
           eta: float = 0.01, settle: int = 200, tol: float = 1e-2, max_polish: int = 1000, tuning=None, device=None):
     """Sahillioglu & Kavan (2016) unfolding canonical form, on the surface.
 
@@ -111,7 +113,11 @@ def yusuf(mesh: Mesh, *, volume: str = "auto", kappa: float = 0.3, global_iterat
         (module docstring; "tet" needs the extra ``tet`` and a closed surface).
     kappa : float
         Spread weight as a fraction of the stiffness matrix's smallest
-        non-zero eigenvalue (default 0.3; in ``[0, 1)``).
+        non-zero eigenvalue (in ``[0, 1)``).  Default 0.6, tuned on the
+        built-in data set (``bench/tune_unfold.py``, docs/perf_unfold.md):
+        the best CM-BOF FT / DCG of the grid 0.1, 0.3, 0.6 over 3 codebook
+        seeds, beyond their spread; a larger kappa unfolds more (lower pose
+        residual) and stretches more edges.
     global_iterations : int
         Local/global ARAP iterations (default 20).
     bending : float
