@@ -71,6 +71,7 @@ __all__ = [
     "host_sweep",
     "host_chebyshev",
     "hard_equalities",
+    "polish_sweeps",
     "unfold",
 ]
 
@@ -328,6 +329,16 @@ def host_chebyshev(X: np.ndarray, constraints: DistanceConstraints, omega: float
     for wc in chebyshev_weights(sweeps, rho):
         prev, X = X, prev + wc * (proj.sweep(X, omega) - prev)
     return X
+
+
+def polish_sweeps(n: int) -> int:
+    """The rows' default polish cap: 1,000 sweeps per 2,000 vertices (at least 1,000).
+
+    The stretch the polish removes spans a limb, whose length in edges grows
+    with the resolution; at a fixed cap the edge error grew from about 1 %
+    at 2,000 vertices to about 4 % at 5,000 (docs/perf_unfold.md).
+    """
+    return int(1000 * max(1.0, n / 2000.0))
 
 
 def hard_equalities(c: DistanceConstraints) -> DistanceConstraints:

@@ -64,15 +64,15 @@ import numpy as np
 from ..mesh import Mesh
 from ..registry import register
 from ..unfold import (DistanceConstraints, edge_constraints, edge_scale, lle_penalty, lle_weights, normalise_rms,
-                      two_ring_pairs, unfold)
+                      polish_sweeps, two_ring_pairs, unfold)
 from ..unfold_global import distance_local_global
 
 __all__ = ["liu_form"]
 
 
 def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = True, global_iterations: int = 30,
-             iterations: int = 0, eta: float = 0.01, settle: int = 300, tol: float = 1e-2, max_polish: int = 1000,
-             lle_reg: float = 1e-3, device=None, tuning=None):
+             iterations: int = 0, eta: float = 0.01, settle: int = 300, tol: float = 1e-2,
+             max_polish: int | None = None, lle_reg: float = 1e-3, device=None, tuning=None):
     """Liu et al.'s MVU canonical form of ``(V, F)``; see the module docstring.
 
     Returns
@@ -103,6 +103,8 @@ def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = T
     if Q is not None:
         # explicit ascent is stable while eta * ||A|| stays below about 1
         eta = min(eta, 0.5 / max(float(abs(Q).sum(axis=1).max()), 1e-300))
+    if max_polish is None:
+        max_polish = polish_sweeps(len(X))
     res = unfold(X, cons, A=Q, a=1.0, eta=eta, iterations=iterations, settle=settle, tol=tol, max_polish=max_polish,
                  device=device, tuning=tuning)
     return (res.X - res.X.mean(axis=0)) * r, res
@@ -112,7 +114,7 @@ def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = T
     "MVU solved in 3-D coordinates (projective-dynamics unfolding, then the projected-gradient kernel) instead of"
     " an SDP; 2-ring lower-bound constraints against folding"))
 def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = True, global_iterations: int = 30,
-        iterations: int = 0, eta: float = 0.01, settle: int = 300, tol: float = 1e-2, max_polish: int = 1000,
+        iterations: int = 0, eta: float = 0.01, settle: int = 300, tol: float = 1e-2, max_polish: int | None = None,
         lle_reg: float = 1e-3, tuning=None, device=None):
     """Liu, Lian & Xiao (2017) maximum-variance-unfolding canonical form.
 
@@ -138,7 +140,8 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
         shape scaled to unit RMS radius, capped at ``0.5 / ||A||_inf``),
         ``settle``: sweeps onto edges and 2-ring bounds (default 300);
         ``tol``: target largest relative edge error of the polish (default
-        1e-2); ``max_polish``: most polish sweeps (default 1000).  The polish
+        1e-2); ``max_polish``: most polish sweeps (default
+        :func:`canonforms.canon.unfold.polish_sweeps`: 1,000 per 2,000 vertices).  The polish
         stops at whichever comes first; on articulated meshes at the sweep cap
         (the form is then returned as it stands, see ``info.converged``).
     lle_reg : float

@@ -52,15 +52,17 @@ import numpy as np
 
 from ..mesh import Mesh
 from ..registry import register
-from ..unfold import DistanceConstraints, bending_pairs, edge_constraints, edge_scale, normalise_rms, unfold
+from ..unfold import (DistanceConstraints, bending_pairs, edge_constraints, edge_scale, normalise_rms, polish_sweeps,
+                      unfold)
 from ..tet import embed, have_tetwild, tet_edges_and_weights, tetrahedralize
 from ..unfold_global import arap_edges_local_global, arap_local_global
 
 __all__ = ["yusuf_form"]
 
 
-def yusuf_form(V, F, *, volume: str = "auto", kappa: float = 0.6, global_iterations: int = 20, bending: float = 0.5,
-               iterations: int = 0, eta: float = 0.01, settle: int = 200, tol: float = 1e-2, max_polish: int = 1000,
+def yusuf_form(V, F, *, volume: str = "auto", kappa: float = 0.6, global_iterations: int = 20,
+               bending: float = 0.5, iterations: int = 0, eta: float = 0.01, settle: int = 200, tol: float = 1e-2,
+               max_polish: int | None = None,
                device=None, tuning=None):
     """Yusuf's (Sahillioglu & Kavan 2016) unfolded form of ``(V, F)``; see the module docstring.
 
@@ -94,6 +96,8 @@ def yusuf_form(V, F, *, volume: str = "auto", kappa: float = 0.6, global_iterati
     else:
         X = arap_local_global(Vn, F, kappa=kappa, iterations=global_iterations)
     X = X * edge_scale(X, edges.pairs, edges.lo)
+    if max_polish is None:
+        max_polish = polish_sweeps(len(X))
     res = unfold(X, cons, a=1.0, eta=eta, iterations=iterations, settle=settle, tol=tol, max_polish=max_polish,
                  device=device, tuning=tuning)
     return (res.X - res.X.mean(axis=0)) * r, res
@@ -102,8 +106,9 @@ def yusuf_form(V, F, *, volume: str = "auto", kappa: float = 0.6, global_iterati
 @register("yusuf", label="Yusuf", approximation=(
     "surface ARAP (cotangent FE) regulariser instead of a tetrahedral FEM; spread pushed by local/global solves,"
     " edges restored by the projected-gradient kernel"))
-def yusuf(mesh: Mesh, *, volume: str = "auto", kappa: float = 0.6, global_iterations: int = 20, bending: float = 0.5, iterations: int = 0,
-          eta: float = 0.01, settle: int = 200, tol: float = 1e-2, max_polish: int = 1000, tuning=None, device=None):
+def yusuf(mesh: Mesh, *, volume: str = "auto", kappa: float = 0.6, global_iterations: int = 20, bending: float = 0.5,
+          iterations: int = 0, eta: float = 0.01, settle: int = 200, tol: float = 1e-2, max_polish: int | None = None,
+          tuning=None, device=None):
     """Sahillioglu & Kavan (2016) unfolding canonical form, on the surface.
 
     Parameters
@@ -124,7 +129,7 @@ def yusuf(mesh: Mesh, *, volume: str = "auto", kappa: float = 0.6, global_iterat
         Stiffness of the bending springs (default 0.5).
     iterations, eta, settle, tol, max_polish :
         As in :func:`canonforms.canon.methods.liu.liu` (defaults 0, 0.01,
-        200 sweeps, 1e-2 and 1000 sweeps).
+        200 sweeps, 1e-2 and 1,000 sweeps per 2,000 vertices).
     tuning : UnfoldTuning, optional
     """
     X, _ = yusuf_form(mesh.vertices, mesh.faces, volume=volume, kappa=kappa, global_iterations=global_iterations, bending=bending,
