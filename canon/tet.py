@@ -40,15 +40,27 @@ def tetrahedralize(V, F, *, edge_length_fac: float = 0.05, epsilon: float = 1e-3
     ``edge_length_fac``: target tet edge length over the bounding-box
     diagonal; ``epsilon``: envelope of the re-meshed surface, same unit.
     ValueError when the extra is missing or fTetWild returns no tetrahedra.
+    fTetWild writes a scratch file (``__tracked_surface.stl``) into the
+    working directory, so the call runs in a temporary directory (a
+    process-wide ``chdir`` for its duration: not for concurrent threads).
     """
+    import os
+    import tempfile
+
     try:
         import pytetwild
     except ImportError as exc:
         raise ValueError("volume='tet' needs the optional extra 'tet' (pip install canonforms[tet]:"
                          " pytetwild, MPL-2.0)") from exc
-    P, T = pytetwild.tetrahedralize(np.ascontiguousarray(V, dtype=np.float64),
-                                    np.ascontiguousarray(F, dtype=np.int32), edge_length_fac=edge_length_fac,
-                                    epsilon=epsilon, optimize=optimize, num_threads=num_threads, quiet=True)
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory(prefix="canonforms_tet_") as tmp:
+        os.chdir(tmp)
+        try:
+            P, T = pytetwild.tetrahedralize(np.ascontiguousarray(V, dtype=np.float64),
+                                            np.ascontiguousarray(F, dtype=np.int32), edge_length_fac=edge_length_fac,
+                                            epsilon=epsilon, optimize=optimize, num_threads=num_threads, quiet=True)
+        finally:
+            os.chdir(here)
     P, T = np.asarray(P, dtype=np.float64), np.asarray(T, dtype=np.int64)
     if T.ndim != 2 or T.shape[1] != 4 or len(T) == 0:
         raise ValueError("fTetWild returned no tetrahedra (is the surface closed?)")
