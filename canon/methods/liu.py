@@ -20,9 +20,13 @@ Here it is solved in 3-D coordinates in two stages:
    best restores the edge lengths;
 2. **projected-gradient refinement** (the kernel,
    :func:`canonforms.canon.unfold.unfold`): ``iterations`` ascent steps on
-   ``variance - alpha |(I - W) X|^2`` (none by default), then Jacobi
-   projection onto the edge equalities and the 2-ring lower bounds until the
-   largest relative violation is ``<= tol`` or ``max_polish`` sweeps ran.
+   ``variance - alpha |(I - W) X|^2`` (none by default), ``settle`` Jacobi
+   sweeps onto the edge equalities and the 2-ring lower bounds, then the
+   polish: Chebyshev-accelerated sweeps onto the edges alone until the
+   largest relative edge error is ``<= tol`` or ``max_polish`` sweeps ran.
+   (The lower bounds stay out of the polish: on the regions the large-scale
+   stage compressed they disagree with the edges, and with them in, the
+   averaged sweeps end at a compromise with 10-20 % edge errors.)
 
 Constraints beyond the 1-ring (stage 2): every pair of vertices two edges
 apart may not come closer than it is on the input (a lower bound, not an
@@ -37,12 +41,17 @@ has no restoring force, and with the spread term it would grow without limit.
 Edge lengths are kept approximately, not exactly: a closed triangulated
 surface is generically rigid in 3-D (Gluck 1975), so any unfolding of a
 closed mesh stretches some edges; ``kappa`` trades unfolding against edge
-distortion, and the projection of stage 2 usually ends at its sweep cap on
-articulated shapes.  The paper's SDP has the same trade hidden in its
+distortion.  After the polish the 1,000-vertex test humanoid's edges hold
+to a mean relative error ``<= 5e-3`` and a largest ``<= 0.1``
+(tests/test_unfold_methods.py, every backend); over the built-in data set
+the mean is 1.1 %, the worst mesh's mean 3.0 % and the largest single edge
+0.55 (docs/perf_unfold.md).  The ``tol = 1e-2`` target is met on average,
+not on every edge, for the rigidity reason of :mod:`canonforms.canon.unfold`.  The paper's SDP has the same trade hidden in its
 projection of a high-dimensional solution to 3-D.
 
 Departures from the paper, all stated: coordinates instead of an SDP; the
-2-ring lower bounds; ``alpha`` and ``kappa`` are untuned defaults.  Needs no
+2-ring lower bounds; ``kappa`` is an untuned default (``alpha`` was searched,
+see :func:`liu`).  Needs no
 geodesics; no random numbers (deterministic).  A mesh whose edge graph is
 disconnected raises ``ValueError`` (the spread would separate the components
 without bound).
@@ -55,15 +64,15 @@ import numpy as np
 from ..mesh import Mesh
 from ..registry import register
 from ..unfold import (DistanceConstraints, edge_constraints, edge_scale, lle_penalty, lle_weights, normalise_rms,
-                      two_ring_pairs, unfold)
+                      polish_sweeps, two_ring_pairs, unfold)
 from ..unfold_global import distance_local_global
 
 __all__ = ["liu_form"]
 
 
 def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = True, global_iterations: int = 30,
-             iterations: int = 0, eta: float = 0.01, tol: float = 1e-2, max_polish: int = 300,
-             lle_reg: float = 1e-3, device=None, tuning=None):
+             iterations: int = 0, eta: float = 0.01, settle: int = 300, tol: float = 1e-2,
+             max_polish: int | None = None, lle_reg: float = 1e-3, device=None, tuning=None):
     """Liu et al.'s MVU canonical form of ``(V, F)``; see the module docstring.
 
     Returns
@@ -94,7 +103,9 @@ def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = T
     if Q is not None:
         # explicit ascent is stable while eta * ||A|| stays below about 1
         eta = min(eta, 0.5 / max(float(abs(Q).sum(axis=1).max()), 1e-300))
-    res = unfold(X, cons, A=Q, a=1.0, eta=eta, iterations=iterations, tol=tol, max_polish=max_polish,
+    if max_polish is None:
+        max_polish = polish_sweeps(len(X))
+    res = unfold(X, cons, A=Q, a=1.0, eta=eta, iterations=iterations, settle=settle, tol=tol, max_polish=max_polish,
                  device=device, tuning=tuning)
     return (res.X - res.X.mean(axis=0)) * r, res
 
@@ -103,7 +114,7 @@ def liu_form(V, F, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = T
     "MVU solved in 3-D coordinates (projective-dynamics unfolding, then the projected-gradient kernel) instead of"
     " an SDP; 2-ring lower-bound constraints against folding"))
 def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = True, global_iterations: int = 30,
-        iterations: int = 0, eta: float = 0.01, tol: float = 1e-2, max_polish: int = 300,
+        iterations: int = 0, eta: float = 0.01, settle: int = 300, tol: float = 1e-2, max_polish: int | None = None,
         lle_reg: float = 1e-3, tuning=None, device=None):
     """Liu, Lian & Xiao (2017) maximum-variance-unfolding canonical form.
 
@@ -111,6 +122,9 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
     ----------
     alpha : float
         Weight of the LLE reconstruction term (default 1; 0 is plain MVU).
+        Searched on the built-in data set (0.3, 1, 3; ``bench/tune_unfold.py``,
+        docs/perf_unfold.md): CM-BOF FT / DCG, edge error and pose residual
+        differ by less than their spread over 3 codebook seeds, so 1 stays.
     kappa : float
         Spread weight of the large-scale stage, as a fraction of the smallest
         non-zero eigenvalue of its system (default 0.3; in ``[0, 1)``).
@@ -118,15 +132,17 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
         Add the 2-ring lower-bound constraints (default True).
     global_iterations : int
         Local/global iterations of the large-scale stage (default 30).
-    iterations, eta, tol, max_polish :
+    iterations, eta, settle, tol, max_polish :
         Projected-gradient refinement: ascent iterations (default 0: the
         variance ascent of the kernel is a pure dilation that its Jacobi sweeps
         undo only slowly, so by default the kernel only projects the
         large-scale result onto the constraints), step (default 0.01 on the
         shape scaled to unit RMS radius, capped at ``0.5 / ||A||_inf``),
-        target largest relative constraint violation (default 1e-2) and most
-        projection sweeps (default 300).  The projection stops at whichever
-        comes first; on articulated meshes it usually stops at the sweep cap
+        ``settle``: sweeps onto edges and 2-ring bounds (default 300);
+        ``tol``: target largest relative edge error of the polish (default
+        1e-2); ``max_polish``: most polish sweeps (default
+        :func:`canonforms.canon.unfold.polish_sweeps`: 1,000 per 2,000 vertices).  The polish
+        stops at whichever comes first; on articulated meshes at the sweep cap
         (the form is then returned as it stands, see ``info.converged``).
     lle_reg : float
         Gram-matrix regularisation of the LLE weights, relative to its trace (default 1e-3).
@@ -134,6 +150,6 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
         Non-algorithmic kernel knobs.
     """
     X, _ = liu_form(mesh.vertices, mesh.faces, alpha=alpha, kappa=kappa, two_ring=two_ring,
-                    global_iterations=global_iterations, iterations=iterations, eta=eta, tol=tol,
-                    max_polish=max_polish, lle_reg=lle_reg, device=device, tuning=tuning)
+                    global_iterations=global_iterations, iterations=iterations, eta=eta, settle=settle,
+                    tol=tol, max_polish=max_polish, lle_reg=lle_reg, device=device, tuning=tuning)
     return X
