@@ -342,7 +342,7 @@ class GeodesicSolver:
             propagate(self._prop, part, tri=tri, out=out[j:j + b], dtype=dt)
         return out
 
-    def all_pairs(self, *, symmetrize: bool = True, dtype=np.float64, out: str = "numpy"):
+    def all_pairs(self, *, symmetrize: bool = True, dtype=np.float64, out: str = "numpy", plan: dict | None = None):
         """The ``(n, n)`` distance matrix (zero diagonal).
 
         Parameters
@@ -354,9 +354,16 @@ class GeodesicSolver:
             Of the result.  ``float32`` (what the kernels compute) halves the
             device-to-host copy and the host memory: at n = 10k, 400 MB instead
             of 800 MB.
-        out : {"numpy", "warp"} or (n, n) numpy array
+        out : {"numpy", "warp", "device"} or (n, n) numpy array
             ``"warp"`` (``"fmm"``/``"graph"`` on a Warp device): the ``warp.array``
-            on the device, no host copy, for callers that stay on the GPU.  A
+            on the device, no host copy, for callers that stay on the GPU.
+            ``"device"`` (same methods and devices, ``dtype=float32``): a
+            :class:`canonforms.kernels.tiles.DeviceDistances`, the matrix as
+            row tiles of fewer than ``2^31`` entries (any n that fits the
+            device), filled tile by tile with a propagation batch that fits
+            the memory left (:func:`canonforms.canon.memory.plan_device_tiles`);
+            classical scaling and SMACOF read it in place, ``.to_numpy()``
+            copies it to the host.  A
             C-contiguous array of ``dtype`` is filled in place and returned
             (reusing one skips the page faults of a fresh 400–800 MB allocation).
             A ``numpy.memmap`` (e.g. ``numpy.lib.format.open_memmap(path, "w+",
@@ -364,9 +371,15 @@ class GeodesicSolver:
             batch and it is symmetrised tile by tile, so only a batch of rows is
             in memory (for n where RAM is short).
 
+        plan : dict, optional
+            ``out="device"`` only: keyword arguments of
+            :func:`canonforms.canon.memory.plan_device_tiles` (``device_free=``,
+            ``host_free=``, ``reserve=``, ``consumer=``), e.g. to plan against
+            a given free-memory figure.
+
         Returns
         -------
-        D : (n, n) numpy array or ``warp.array`` of ``dtype``
+        D : (n, n) numpy array, ``warp.array`` of ``dtype`` or DeviceDistances
 
         Raises
         ------
@@ -380,8 +393,10 @@ class GeodesicSolver:
             if out.shape != (self.n, self.n) or out.dtype != dt or not out.flags.c_contiguous:
                 raise ValueError(f"out must be a C-contiguous ({self.n}, {self.n}) {dt} array, "
                                  f"got {out.shape} {out.dtype}")
-        elif not isinstance(out, str) or out not in ("numpy", "warp"):
-            raise ValueError(f"out must be 'numpy', 'warp' or a numpy array, got {out!r}")
+        elif not isinstance(out, str) or out not in ("numpy", "warp", "device"):
+            raise ValueError(f"out must be 'numpy', 'warp', 'device' or a numpy array, got {out!r}")
+        if isinstance(out, str) and out == "device":
+            return self._all_pairs_tiles(symmetrize=symmetrize, dtype=dt, **(plan or {}))
         if self.method == "heat":
             if isinstance(out, str) and out == "warp":
                 raise ValueError("out='warp' is not available for method='heat' (a host solver)")
@@ -404,6 +419,30 @@ class GeodesicSolver:
         return propagate_all_pairs(self._prop, tri=self.method == "fmm", symmetric=symmetrize,
                                    batch_size=b, dtype=dt, out=out)
 
+
+    def tile_plan(self, *, consumer: str = "none", **free):
+        """The :func:`canonforms.canon.memory.plan_device_tiles` plan of ``all_pairs(out="device")``
+        (tile rows from ``tuning.tile_rows``, batch rows from ``batch_size`` or the free memory)."""
+        from .memory import plan_device_tiles
+
+        if self.method == "heat":
+            raise ValueError("out='device' is not available for method='heat' (a host solver)")
+        return plan_device_tiles(self.n, device=self.device, method=self.method, consumer=consumer,
+                                 bytes_per_cell=self._prop.bytes_per_cell, tile_rows=self._prop.tuning.tile_rows,
+                                 batch_rows=self.batch_size, **free)
+
+    def _all_pairs_tiles(self, *, symmetrize: bool, dtype, consumer: str = "none", **free):
+        from ..kernels.geodesic import propagate_all_pairs_tiles
+
+        if dtype != np.float32:
+            raise ValueError(f"out='device' keeps a float32 matrix: pass dtype=numpy.float32, got {dtype}")
+        if self.method == "heat":
+            raise ValueError("out='device' is not available for method='heat' (a host solver)")
+        if not self.device.is_warp:
+            raise ValueError(f"out='device' needs a Warp device ('cpu' or 'cuda'), got {self.device.name!r}")
+        plan = self.tile_plan(consumer=consumer, **free).check()
+        return propagate_all_pairs_tiles(self._prop, tri=self.method == "fmm", symmetric=symmetrize,
+                                         tile_rows=plan.tile_rows, batch_size=plan.batch_rows)
 
     def memory_plan(self, *, dtype=np.float64, out="numpy", consumer: str = "none", **free):
         """The :class:`canonforms.canon.memory.MemoryPlan` of :meth:`all_pairs` (and a consumer).

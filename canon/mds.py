@@ -226,6 +226,12 @@ def classical_scaling(D, n_components: int = 3, *, squared: bool = False, device
     if solver not in ("auto", "subspace", "eigsh"):
         raise ValueError(f"solver must be 'auto', 'subspace' or 'eigsh', got {solver!r}")
     is_warp = _is_warp_array(D)
+    if _is_device_tiles(D):
+        if solver == "eigsh":
+            D = D.to_numpy(np.float32)  # asked for the host path: a float32 host copy
+        else:
+            return _classical_scaling_device(D, n_components, squared=squared, device=device,
+                                             max_iter=max_iter, tol=tol)
     if solver == "auto":
         solver = "eigsh"
         if device is not None or is_warp:
@@ -293,6 +299,24 @@ def _streamed_scaling(D: np.memmap, k: int, squared: bool) -> np.ndarray:
     return V * np.sqrt(np.clip(w, 0.0, None))[None, :]
 
 
+def _is_device_tiles(D) -> bool:
+    """Whether ``D`` is a :class:`canonforms.kernels.tiles.DeviceDistances` (only looked up if imported)."""
+    import sys
+
+    mod = sys.modules.get("canonforms.kernels.tiles")
+    return mod is not None and isinstance(D, mod.DeviceDistances)
+
+
+class _SquaredTiles:
+    """``D * D`` of device tiles as a matmul-able operator (entries squared as they are read)."""
+
+    def __init__(self, D, squared: bool):
+        self.D, self.squared, self.shape = D, squared, D.shape
+
+    def matmul(self, X):
+        return self.D.matmul(X, squared=not self.squared)
+
+
 def _is_warp_array(D) -> bool:
     # only look if Warp is already imported: a numpy caller must not pay for importing it
     import sys
@@ -310,6 +334,13 @@ def _classical_scaling_device(D, n_components, *, squared, device, max_iter, tol
     """Classical scaling with ``D2`` resident on a device: see :func:`classical_scaling`."""
     from ..kernels.dense import DeviceMatrix
 
+    if _is_device_tiles(D):
+        if device is not None:
+            from ..kernels.device import resolve_device
+
+            if resolve_device(device).name != D.device.name:
+                raise ValueError(f"D's tiles live on {D.device.name}, device is {resolve_device(device).name}")
+        return _tiles_scaling(D, n_components, squared=squared, max_iter=max_iter, tol=tol)
     if _is_warp_array(D):
         M = DeviceMatrix(D, device=device)
         if M.shape[0] != M.shape[1]:
@@ -339,6 +370,40 @@ def _classical_scaling_device(D, n_components, *, squared, device, max_iter, tol
     if diag > tol.symmetric_rel * rms:
         raise ValueError(f"dissimilarities D must have a zero diagonal, got max |D_ii| = {diag:.3g}"
                          f" (RMS dissimilarity {rms:.3g})")
+
+    return _scaling_from_squared(M2, n, k, max_iter=max_iter, tol=tol)
+
+
+def _tiles_scaling(D, n_components, *, squared, max_iter, tol):
+    """Classical scaling of device tiles read in place: ``B v = -1/2 J (D * D) J v`` a tile at a time.
+
+    The tiles are checked on the device (NaN/inf/negative entries, the
+    diagonal); ``D * D`` is never stored: each product squares the float32
+    entries as it reads them, the same values the squared copy of the
+    one-matrix path holds, so the result equals that path's.
+    """
+    n = D.n
+    if n < 2:
+        raise ValueError(f"dissimilarities D needs at least 2 points, got n = {n}")
+    k = _check_n_components(n_components, n)
+    if not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise ValueError(f"max_iter must be a positive integer, got {max_iter!r}")
+    n_bad, diag = D.check()
+    if n_bad:
+        raise ValueError(f"dissimilarities D has {n_bad} NaN/inf/negative entries"
+                         " (disconnected mesh? use canonforms.canon.geodesics.finite_distances)")
+    M2 = _SquaredTiles(D, squared)
+    if squared:
+        diag = float(np.sqrt(diag))
+    rms = float(np.sqrt(max(M2.matmul(np.ones(n)).sum() / n / n, 0.0)))
+    if diag > tol.symmetric_rel * rms:
+        raise ValueError(f"dissimilarities D must have a zero diagonal, got max |D_ii| = {diag:.3g}"
+                         f" (RMS dissimilarity {rms:.3g})")
+    return _scaling_from_squared(M2, n, k, max_iter=max_iter, tol=tol)
+
+
+def _scaling_from_squared(M2, n, k, *, max_iter, tol):
+    """Top ``k`` pairs of ``B = -1/2 J M2 J`` (``M2.matmul`` the device product), scaled and sign-fixed."""
 
     def apply(V):
         C = V - V.mean(axis=0)
@@ -454,6 +519,8 @@ def _initial_configuration(D, init, n, n_components, random_state, tol, device=N
         from ..kernels.device import resolve_device
 
         on_gpu = device is not None and not resolve_device(device).is_cpu
+        if _is_device_tiles(D):
+            return classical_scaling(D, n_components, tol=tol, tuning=tuning)
         return classical_scaling(D, n_components, device=device if on_gpu else None, tol=tol, tuning=tuning)
     X0 = np.asarray(init, dtype=np.float64)
     if X0.ndim != 2 or X0.shape[0] != n:
@@ -477,8 +544,13 @@ def smacof(D, *, n_components: int = 3, metric: bool = True, init=None, weights=
 
     Parameters
     ----------
-    D : (n, n) float array
-        Symmetric non-negative dissimilarities, zero diagonal.
+    D : (n, n) float array or DeviceDistances
+        Symmetric non-negative dissimilarities, zero diagonal.  Device row
+        tiles (:class:`canonforms.kernels.tiles.DeviceDistances`, e.g.
+        ``GeodesicSolver.all_pairs(dtype=numpy.float32, out="device")``) are
+        read in place on their device (unit weights; their symmetry is the
+        caller's, as ``all_pairs`` symmetrises); the classical start then
+        runs on the tiles too.
     n_components : int
         1, 2 or 3 (the kernel embeds in 3-D; lower dimensions are padded with
         zero columns, which the Guttman transform keeps at zero).  Overridden
@@ -541,7 +613,18 @@ def smacof(D, *, n_components: int = 3, metric: bool = True, init=None, weights=
     from ..kernels.device import resolve_device
     from ..kernels.smacof import GuttmanOperator, NonmetricOperator
 
-    D = _as_dissimilarities(D, tol=tol)
+    if _is_device_tiles(D):
+        # read in place on its device: entries checked there (in the operator), the diagonal here
+        if device is None:
+            device = D.device.name
+        n_bad, diag = D.check()
+        if n_bad:
+            raise ValueError(f"dissimilarities D has {n_bad} NaN/inf/negative entries"
+                             " (disconnected mesh? use canonforms.canon.geodesics.finite_distances)")
+        if diag > 0:
+            raise ValueError(f"dissimilarities D must have a zero diagonal, got max |D_ii| = {diag:.3g}")
+    else:
+        D = _as_dissimilarities(D, tol=tol)
     n = D.shape[0]
     if not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
         raise ValueError(f"max_iter must be a non-negative integer, got {max_iter!r}")

@@ -50,6 +50,7 @@ __all__ = [
     "available_host_bytes",
     "available_device_bytes",
     "plan_all_pairs",
+    "plan_device_tiles",
 ]
 
 #: the consumers of an all-pairs matrix that :func:`plan_all_pairs` knows
@@ -136,9 +137,13 @@ class MemoryPlan:
     reserve: float = 0.1
     host_per_n2: float = field(default=0.0, repr=False)
     device_per_n2: float = field(default=0.0, repr=False)
+    tile_rows: int | None = None
+    batch_rows: int | None = None
 
     @property
     def fits(self) -> bool:
+        if self.batch_rows is not None and self.batch_rows < 1:
+            return False
         if self.host_bytes > (1.0 - self.reserve) * self.host_free:
             return False
         if self.device_free is not None and self.device_bytes > (1.0 - self.reserve) * self.device_free:
@@ -159,6 +164,11 @@ class MemoryPlan:
         return int(np.sqrt(min(limits))) if limits else self.n
 
     def explain(self) -> str:
+        if self.tile_rows is not None and self.batch_rows is not None and self.batch_rows < 1:
+            free = self.device_free if self.device_free is not None else self.host_free
+            return (f"{self.job} at n = {self.n:,}: the {4 * self.n ** 2 / _GIB:.1f} GiB float32 matrix leaves "
+                    f"no room for a propagation batch of one row ({free / _GIB:.1f} GiB free on {self.device}, "
+                    f"{int((1 - self.reserve) * 100)}% usable). " + self._options())
         need = [f"{self.host_bytes / _GIB:.1f} GiB of host memory ({self.host_free / _GIB:.1f} GiB free)"]
         if self.device_free is not None:
             need.append(f"{self.device_bytes / _GIB:.1f} GiB on {self.device} "
@@ -166,7 +176,10 @@ class MemoryPlan:
         terms = ", ".join(f"{k} {v / _GIB:.2f} GiB" for k, v in self.parts.items())
         return (
             f"{self.job} at n = {self.n:,} needs about {' and '.join(need)} [{terms}]; "
-            f"{int((1 - self.reserve) * 100)}% of the free memory may be used. "
+            f"{int((1 - self.reserve) * 100)}% of the free memory may be used. " + self._options())
+
+    def _options(self) -> str:
+        return (
             f"Options: simplify the mesh (simplify_to={self.largest_n():,} or fewer vertices fits), "
             "use a method that needs no all-pairs matrix (accelerated_mds_10, accelerated_mds_20, "
             "fast_mds, gps), run on a device with more memory (device='cuda'), or, for the geodesic "
@@ -316,4 +329,93 @@ def plan_all_pairs(n: int, *, device, method: str = "fmm", dtype=np.float64, con
         reserve=float(reserve),
         host_per_n2=host_q,
         device_per_n2=dev_q,
+    )
+
+
+def plan_device_tiles(n: int, *, device, method: str = "fmm", consumer: str = "none", bytes_per_cell: int = 12,
+                      tile_rows: int | None = None, batch_rows: int | None = None,
+                      host_free: int | None = None, device_free: int | None = None, reserve: float = 0.1,
+                      scratch_budget: int = 2 * 2 ** 30) -> MemoryPlan:
+    """The memory plan of an all-pairs matrix kept on a Warp device as float32 row tiles.
+
+    The matrix (``4 n^2`` bytes, :class:`canonforms.kernels.tiles.DeviceDistances`)
+    is allocated first; the propagation then runs batches of source rows
+    whose scratch (``bytes_per_cell`` per (row, vertex) cell) must fit what
+    is left.  The consumers read the tiles in place -- classical scaling
+    squares entries on the fly, the Guttman pass streams them -- so their
+    phase adds only O(n) vectors to the matrix: the plan is ``4 n^2 +
+    bytes_per_cell * batch_rows * n`` bytes on the device (on the Warp CPU,
+    where the device is host memory, in the host column), O(n) on the host.
+
+    Parameters
+    ----------
+    n : int
+    device : str or Device
+        A Warp device (``"cpu"`` or ``"cuda[:i]"``).
+    method : {"fmm", "graph"}
+    consumer : {"none", "classical", "smacof"}
+    bytes_per_cell : int
+        Propagation scratch per (row, vertex) cell
+        (:attr:`canonforms.kernels.geodesic.Propagator.bytes_per_cell`).
+    tile_rows : int, optional
+        Rows a tile (default :func:`canonforms.kernels.tiles.tile_layout`'s).
+    batch_rows : int, optional
+        Source rows a propagation batch; default the most that fit
+        ``scratch_budget`` and the memory left after the matrix, at most a tile.
+    host_free, device_free : int, optional
+        Free bytes to plan against (default: measured now).
+    reserve : float
+    scratch_budget : int
+        Most bytes of propagation scratch a batch takes by default.
+
+    Returns
+    -------
+    MemoryPlan
+        With ``tile_rows`` and ``batch_rows`` set (``batch_rows`` 0 when not
+        even one row fits); ``.check()`` raises :class:`MemoryPlanError`.
+    """
+    from ..kernels.device import resolve_device
+    from ..kernels.tiles import tile_layout
+
+    if not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    if consumer not in ("none", "classical", "smacof"):
+        raise ValueError(f"consumer must be 'none', 'classical' or 'smacof' for device tiles, got {consumer!r}")
+    if method not in ("fmm", "graph"):
+        raise ValueError(f"device tiles come from method 'fmm' or 'graph', got {method!r}")
+    if not 0.0 <= reserve < 1.0:
+        raise ValueError(f"reserve must be in [0, 1), got {reserve!r}")
+    dev = resolve_device(device)
+    if not dev.is_warp:
+        raise ValueError(f"device tiles need a Warp device ('cpu' or 'cuda'), got {dev.name!r}")
+    n = int(n)
+    starts = tile_layout(n, tile_rows)
+    trows = int(np.diff(starts).max())
+    hfree = int(available_host_bytes() if host_free is None else host_free)
+    gpu = not dev.is_cpu
+    dfree = (available_device_bytes(dev) if device_free is None else int(device_free)) if gpu else None
+    free = dfree if gpu and dfree is not None else hfree
+    matrix = 4.0 * n * n
+    per_row = float(bytes_per_cell) * n
+    if batch_rows is None:
+        room = (1.0 - reserve) * free - matrix
+        batch = int(min(trows, scratch_budget // per_row, max(0.0, room) // per_row))
+    else:
+        batch = max(1, min(int(batch_rows), trows))
+    scratch = per_row * max(batch, 1)
+    parts = {"float32 matrix tiles": matrix, "propagation scratch": scratch}
+    job = f"all-pairs geodesics ({method}, device tiles)"
+    if consumer != "none":
+        job += {"classical": " + classical scaling", "smacof": " + SMACOF"}[consumer]
+    total = matrix + scratch
+    where = "device" if gpu else "host"
+    return MemoryPlan(
+        job=job, n=n, device=dev.name,
+        host_bytes=0 if gpu else int(total),
+        device_bytes=int(total) if gpu else 0,
+        host_free=hfree, device_free=dfree,
+        parts={f"{where} {k}": v for k, v in parts.items()},
+        reserve=float(reserve),
+        host_per_n2=0.0 if gpu else 4.0, device_per_n2=4.0 if gpu else 0.0,
+        tile_rows=trows, batch_rows=batch,
     )

@@ -57,8 +57,9 @@ _VEC = {4: _vec4, 8: _vec8, 16: _vec16}
 
 
 @wp.kernel
-def _block_matvec_rows(A: wp.array2d(dtype=wp.float32), X: wp.array(dtype=Any), Y: wp.array(dtype=Any)):
-    # Y[i] = sum_j A[i, j] X[j] for the ROWS rows of this block
+def _block_matvec_rows(A: wp.array2d(dtype=wp.float32), squared: int, X: wp.array(dtype=Any),
+                       Y: wp.array(dtype=Any)):
+    # Y[i] = sum_j A[i, j] X[j] (squared != 0: sum_j A[i, j]^2 X[j]) for the ROWS rows of this block
     blk, lane = wp.tid()
     r = A.shape[0]
     n = A.shape[1]
@@ -75,8 +76,13 @@ def _block_matvec_rows(A: wp.array2d(dtype=wp.float32), X: wp.array(dtype=Any), 
     j = lane
     while j < n:
         xj = X[j]
-        s0, c0 = kahan_add(s0, c0, A[r0, j] * xj)
-        s1, c1 = kahan_add(s1, c1, A[r1, j] * xj)
+        a0 = A[r0, j]
+        a1 = A[r1, j]
+        if squared != 0:
+            a0 = a0 * a0
+            a1 = a1 * a1
+        s0, c0 = kahan_add(s0, c0, a0 * xj)
+        s1, c1 = kahan_add(s1, c1, a1 * xj)
         j += stride
     t0 = wp.tile_sum(wp.tile(s0 - c0, preserve_type=True))
     t1 = wp.tile_sum(wp.tile(s1 - c1, preserve_type=True))
@@ -183,12 +189,16 @@ class DeviceMatrix:
         """The device buffer: a ``warp.array`` or a ``pyopencl.Buffer``."""
         return self._A
 
-    def matmul(self, X) -> np.ndarray:
-        """``A @ X`` in one pass over ``A``.
+    def matmul(self, X, *, squared: bool = False) -> np.ndarray:
+        """``A @ X`` (``squared``: ``(A * A) @ X``) in one pass over ``A``.
 
         Parameters
         ----------
         X : (n, m) or (n,) array_like, m <= 16
+        squared : bool
+            Square each entry as it is read (Warp devices): the product with
+            ``A * A`` without a squared copy of ``A`` (the same float32 value
+            of ``a_ij^2`` that :meth:`square_` would store).
 
         Returns
         -------
@@ -216,11 +226,14 @@ class DeviceMatrix:
             d = dev.warp_name
             Xd = wp.array(Xp, dtype=_VEC[w], device=d)
             Yd = wp.empty(r, dtype=_VEC[w], device=d)
-            wp.launch_tiled(_block_matvec_rows, dim=[nblk], inputs=[self._A, Xd, Yd], block_dim=BLOCK, device=d)
+            wp.launch_tiled(_block_matvec_rows, dim=[nblk], inputs=[self._A, int(bool(squared)), Xd, Yd],
+                            block_dim=BLOCK, device=d)
             Y = Yd.numpy().reshape(r, w)  # numpy() synchronises
         else:
             import pyopencl as cl
 
+            if squared:
+                raise ValueError("matmul(squared=True) runs on Warp devices; on OpenCL call square_() first")
             ctx, queue, cdev = opencl_context(dev.index)
             # the tree reduction needs a power of two within the device's limit
             wg = 1 << (int(min(BLOCK, cdev.max_work_group_size)).bit_length() - 1)

@@ -35,7 +35,7 @@ marches group members one at a time and takes the minimum); the edge-graph
 mode (``tri=0``, exact min-plus) marches a group at once.
 """
 
-from .output import Prefault, propagate, propagate_all_pairs, to_host
+from .output import Prefault, propagate, propagate_all_pairs, propagate_all_pairs_tiles, to_host
 from .propagator import Propagator
 from .sweep import LANE_ROWS
 from .topology import BLOCK_VERTICES, GeodesicTopology, build_topology
@@ -55,5 +55,6 @@ __all__ = [
     "build_topology",
     "propagate",
     "propagate_all_pairs",
+    "propagate_all_pairs_tiles",
     "to_host",
 ]

@@ -22,7 +22,8 @@ from .update import BIG, HALF_BIG_W
 if TYPE_CHECKING:  # pragma: no cover
     from .propagator import Propagator
 
-__all__ = ["Prefault", "emit_kernel", "symmin_kernel", "to_host", "propagate", "propagate_all_pairs"]
+__all__ = ["Prefault", "emit_kernel", "symmin_kernel", "to_host", "propagate", "propagate_all_pairs",
+           "propagate_all_pairs_tiles"]
 
 wp = warp()
 
@@ -253,6 +254,57 @@ def _all_pairs_device(prop: Propagator, tri: bool, symmetric: bool, b: int, dt: 
         if symmetric:
             wp.launch(symmin_kernel, dim=(n, n), device=prop.dev.name, inputs=[res])
     return res
+
+
+def propagate_all_pairs_tiles(prop: Propagator, *, tri: bool = True, symmetric: bool = True,
+                              tile_rows: int | None = None, batch_size: int | None = None):
+    """The ``(n, n)`` float32 matrix as device row tiles (:class:`canonforms.kernels.tiles.DeviceDistances`).
+
+    Tile ``t`` holds the caller-order rows ``[a_t, b_t)``: its sources run in
+    batches of at most ``batch_size`` rows (default: the whole tile), each
+    batch's sources sorted into kernel (Morton) order -- so the ``lanes``
+    groups keep sources of one surface patch -- and scattered into the
+    tile's rows by the output kernel; the propagation scratch of one batch
+    is freed before the next.  ``symmetric``: then ``min(D, D^T)`` one tile
+    pair at a time.  The values equal :func:`propagate_all_pairs`'s (the
+    same rows, the same minimum; bit for bit with ``march``).
+
+    Parameters
+    ----------
+    prop : Propagator
+        On a Warp device.
+    tri, symmetric : bool
+    tile_rows : int, optional
+        Rows a tile (:func:`canonforms.kernels.tiles.tile_layout`; default the
+        fewest tiles of fewer than ``2^31`` entries).
+    batch_size : int, optional
+        Source rows a propagation batch (at most a tile's rows).
+
+    Returns
+    -------
+    DeviceDistances
+    """
+    from ..tiles import DeviceDistances, symmetrize_min_tiles
+
+    if not prop.dev.is_warp:
+        raise ValueError(f"device tiles need a Warp device ('cpu' or 'cuda'), got {prop.dev.name!r}")
+    topo = prop.topo
+    n = topo.n
+    D = DeviceDistances.empty(n, prop.dev, tile_rows)
+    d = prop.dev.name
+    for (a, b), tile in zip(zip(D.row_starts[:-1], D.row_starts[1:]), D.tiles):
+        a, b = int(a), int(b)
+        ks = np.sort(topo.inv[a:b].astype(np.int64))  # the tile's sources, kernel order
+        row_map = wp.array((topo.perm[ks] - a).astype(np.int32), dtype=wp.int32, device=d)
+        bb = (b - a) if batch_size is None else max(1, min(int(batch_size), b - a))
+        for c in range(0, b - a, bb):
+            K = prop.run(ks[c:c + bb], tri=tri)
+            wp.launch(emit_kernel, dim=(min(bb, b - a - c), n), device=d, inputs=[
+                K, int(prop.transposed), row_map, 1, int(c), prop.inv_device(), 0, tile])
+            del K
+    if symmetric:
+        symmetrize_min_tiles(D)
+    return D
 
 
 def _symmetrize_min_inplace(D: np.ndarray, block: int = 1024) -> None:

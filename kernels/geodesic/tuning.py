@@ -65,6 +65,11 @@ class GeodesicTuning:
     workspace_cells : int
         Batches of at most this many (row, vertex) cells keep their device
         scratch and captured graph for the next run of the same shape.
+    tile_rows : int, optional
+        Rows a tile of the device-resident all-pairs matrix
+        (``GeodesicSolver.all_pairs(out="device")``); default the fewest tiles
+        of fewer than ``2^31`` entries (one tile up to n = 46,340).  Changes
+        no value, only how the matrix is split (tests force small tiles).
     threads : int, optional
         Warp CPU ``march``: Python threads launching disjoint row ranges
         (default ``os.cpu_count()``; Warp releases the GIL during a CPU launch).
@@ -90,6 +95,7 @@ class GeodesicTuning:
     device_fps_graph: bool = True
     workspace_cells: int = 1 << 22
     threads: int | None = None
+    tile_rows: int | None = None
 
     def __post_init__(self):
         if self.cuda_schedule not in SCHEDULES:
@@ -99,6 +105,8 @@ class GeodesicTuning:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if int(self.check_every) < 1:
             raise ValueError(f"check_every must be >= 1, got {self.check_every!r}")
+        if self.tile_rows is not None and int(self.tile_rows) < 1:
+            raise ValueError(f"tile_rows must be >= 1, got {self.tile_rows!r}")
         if self.threads is not None and int(self.threads) < 1:
             raise ValueError(f"threads must be >= 1, got {self.threads!r}")
 

@@ -23,6 +23,27 @@ from .tuning import SmacofTuning
 __all__ = ["SortedPairs", "NonmetricOperator", "isotonic_regression"]
 
 
+#: the largest n whose pairs fit the 32-bit packing (i << 16 | j) and int32 pair indices
+MAX_PAIRS_N = 65536
+
+
+def _host_rows(D):
+    """``(i, row i as float32)`` for ``i < n - 1``: from a host matrix, or from device tiles one
+    tile copied to the host at a time (never the whole matrix)."""
+    from ..tiles import DeviceDistances
+
+    n = D.shape[0]
+    if isinstance(D, DeviceDistances):
+        for a, t in zip(D.row_starts[:-1], D.tiles):
+            H = t.numpy()
+            for r in range(H.shape[0]):
+                if a + r < n - 1:
+                    yield int(a + r), H[r]
+        return
+    for i in range(n - 1):
+        yield i, D[i]
+
+
 class SortedPairs:
     """The upper-triangle pairs of a dissimilarity matrix sorted once by dissimilarity (host arrays).
 
@@ -49,16 +70,20 @@ class SortedPairs:
         The dissimilarity of each group.
     """
 
-    def __init__(self, D32: np.ndarray):
+    def __init__(self, D32):
         n = D32.shape[0]
-        if n > 65536:
-            raise ValueError(f"non-metric SMACOF packs a pair into 32 bits (i << 16 | j): n must be <= 65536, got {n}")
+        if n > MAX_PAIRS_N:
+            raise ValueError(
+                f"non-metric SMACOF packs a pair into 32 bits (i << 16 | j) and indexes the "
+                f"n (n - 1) / 2 pairs with int32: n must be <= {MAX_PAIRS_N:,}, got {n:,}. Alternatives: "
+                "simplify the mesh (simplify_to=), metric MDS (ls_mds, classic_mds), or the "
+                "landmark methods (accelerated_mds_10/20, fast_mds)")
         m = n * (n - 1) // 2
         key = np.empty(m, np.uint64)
         off = 0
-        for i in range(n - 1):
+        for i, full in _host_rows(D32):
             # + 0.0 turns -0.0 into +0.0, so that bit patterns order like the values
-            row = D32[i, i + 1:] + np.float32(0.0)
+            row = full[i + 1:] + np.float32(0.0)
             L = row.size
             key[off:off + L] = row.view(np.uint32).astype(np.uint64) << np.uint64(32)
             key[off:off + L] |= np.uint64(i << 16) | np.arange(i + 1, n, dtype=np.uint64)
@@ -183,13 +208,26 @@ class NonmetricOperator:
     def __init__(self, D, *, device=None, max_iter: int = 300, form: str | None = None,
                  isotonic: str | None = None, pairs: SortedPairs | None = None,
                  tuning: SmacofTuning | None = None):
-        self.device = resolve_device(device, like=D)
-        D32 = check_square("dissimilarities D", D)
+        from ..tiles import DeviceDistances
+
+        if isinstance(D, DeviceDistances):
+            # device tiles: checked there, their pairs sorted from one host tile at a time
+            self.device = resolve_device(device) if device is not None else D.device
+            if self.device.name != D.device.name:
+                raise ValueError(f"D's tiles live on {D.device.name}, device is {self.device.name}")
+            if D.check()[0]:
+                raise ValueError("dissimilarities D has NaN/inf/negative entries")
+            if form == "matrix":
+                raise ValueError("device tiles run form='pairs' (the matrix form needs an (n, n) disparity copy)")
+            D32 = D
+        else:
+            self.device = resolve_device(device, like=D)
+            D32 = check_square("dissimilarities D", D)
+            if D32.min() < 0:
+                raise ValueError("dissimilarities must be non-negative")
         self.n = n = D32.shape[0]
         if n < 2:
             raise ValueError(f"SMACOF needs at least 2 points, got n = {n}")
-        if D32.min() < 0:
-            raise ValueError("dissimilarities must be non-negative")
         if max_iter < 0:
             raise ValueError(f"max_iter must be >= 0, got {max_iter}")
         self.max_iter = int(max_iter)

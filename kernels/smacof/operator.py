@@ -58,8 +58,11 @@ class GuttmanOperator:
 
     Parameters
     ----------
-    D : (n, n) array_like
-        Symmetric dissimilarities (copied to the device as float32).
+    D : (n, n) array_like or DeviceDistances
+        Symmetric dissimilarities (copied to the device as float32), or the
+        row tiles of :class:`canonforms.kernels.tiles.DeviceDistances` on a
+        Warp device, read in place (checked there for NaN/inf/negative
+        entries; unit weights).
     weights : (n, n) array_like, optional
         Symmetric non-negative weights; None means unit weights.
     device : None or str
@@ -80,9 +83,25 @@ class GuttmanOperator:
     """
 
     def __init__(self, D, *, weights=None, device=None, max_iter: int = 300, tuning: SmacofTuning | None = None):
-        self.device = resolve_device(device, like=D)
-        D32 = check_square("dissimilarities D", D)
-        self.n = n = D32.shape[0]
+        from ..tiles import DeviceDistances
+
+        tiles = isinstance(D, DeviceDistances)
+        if tiles:
+            self.device = resolve_device(device) if device is not None else D.device
+            if self.device.name != D.device.name:
+                raise ValueError(f"D's tiles live on {D.device.name}, device is {self.device.name}")
+            if weights is not None:
+                raise ValueError("weights need a dense (n, n) D; device tiles run unit weights only")
+            n_bad, _ = D.check()
+            if n_bad:
+                raise ValueError(f"dissimilarities D has {n_bad} NaN/inf/negative entries")
+            D32 = None
+            n = D.n
+        else:
+            self.device = resolve_device(device, like=D)
+            D32 = check_square("dissimilarities D", D)
+            n = D32.shape[0]
+        self.n = n
         if n < 2:
             raise ValueError(f"SMACOF needs at least 2 points, got n = {n}")
         if max_iter < 0:
@@ -91,7 +110,8 @@ class GuttmanOperator:
         self.tuning = check_tuning(tuning)
         self._impl = backend_for(self.device, n, self.tuning)
         self._impl.scratch(self.max_iter + 2)
-        self._D = self._impl.matrix(D32)
+        # device tiles are read in place (one Guttman launch a tile), a host matrix is uploaded once
+        self._D = D if tiles else self._impl.matrix(D32)
         self._W = self._Vp = None
         if weights is not None:
             W32 = check_square("weights", weights, n)

@@ -91,20 +91,24 @@ def _guttman_pass(rows: int, unroll: int, compensated: bool):
     accumulate.__annotations__ = {"s": acc_t, "c": acc_t, "v": acc_t}
     accumulate = wp.func(accumulate)
 
-    def guttman_pass(D, W, weighted, X_in, scale, state, X_out, rowstat):
+    def guttman_pass(D, W, weighted, row0, X_in, scale, state, X_out, rowstat):
         blk, lane = wp.tid()
         if state[0] >= 0:
             # the run has converged: leave both buffers as they are
             return
+        # D holds the rows [row0, row0 + D.shape[0]) of the matrix (all of it when row0 = 0 and
+        # D is square): a row tile; X_in, X_out and rowstat are indexed by the global row
         n = D.shape[1]
+        last = row0 + D.shape[0] - 1
         stride = wp.block_dim()
-        i0 = blk * wp.static(R)
-        # the rows of this block (clamped; rows past n are computed and discarded)
+        i0 = row0 + blk * wp.static(R)
+        # the rows of this block (clamped; rows past the tile are computed and discarded); rid holds
+        # the row within the tile
         rid = idx_t()
         xs = pos_t()
         for r in range(wp.static(R)):
-            ir = wp.min(i0 + r, n - 1)
-            rid[r] = ir
+            ir = wp.min(i0 + r, last)
+            rid[r] = ir - row0
             xr = X_in[ir]
             xs[3 * r + 0] = xr[0]
             xs[3 * r + 1] = xr[1]
@@ -128,13 +132,13 @@ def _guttman_pass(rows: int, unroll: int, compensated: bool):
             tv = wp.tile_extract(total, 0)
             for r in range(wp.static(R)):
                 i = i0 + r
-                if i < n:
+                if i <= last:
                     X_out[i] = scale * wp.vec3(tv[5 * r + 0], tv[5 * r + 1], tv[5 * r + 2])
                     rowstat[i, 0] = tv[5 * r + 3]
                     rowstat[i, 1] = tv[5 * r + 4]
 
     guttman_pass.__annotations__ = {
-        "D": wp.array2d(dtype=wp.float32), "W": wp.array2d(dtype=wp.float32), "weighted": int,
+        "D": wp.array2d(dtype=wp.float32), "W": wp.array2d(dtype=wp.float32), "weighted": int, "row0": int,
         "X_in": wp.array(dtype=wp.vec3), "scale": float, "state": wp.array(dtype=wp.int32),
         "X_out": wp.array(dtype=wp.vec3), "rowstat": wp.array2d(dtype=wp.float32)}
     return wp.kernel(guttman_pass, module="unique")
@@ -168,8 +172,11 @@ def guttman_pass_kernel(rows: int = GUTTMAN_ROWS, unroll: int = 1, compensated: 
     Returns
     -------
     warp.Kernel
-        ``(D, W, weighted, X_in, scale, state, X_out, rowstat)``, launched
-        tiled with ``ceil(n / rows)`` blocks.
+        ``(D, W, weighted, row0, X_in, scale, state, X_out, rowstat)``,
+        launched tiled with ``ceil(D.shape[0] / rows)`` blocks: ``D`` is the
+        whole matrix (``row0 = 0``) or a row tile holding rows
+        ``row0 .. row0 + D.shape[0] - 1`` (unit weights only; ``W`` is
+        indexed by the row within ``D``).
     """
     return kernel_variant(_guttman_pass(int(rows), int(unroll), bool(compensated)), fast_math=bool(fast_math))
 

@@ -55,15 +55,19 @@ class WarpBackend:
         self.state.fill_(-1)
 
     def step(self, D, W, X_in, scale, X_out):
+        """One Guttman pass; ``D`` a ``warp.array2d`` or the row tiles of a
+        :class:`~canonforms.kernels.tiles.DeviceDistances` (one launch a tile)."""
         kern, rows, threads = launch_config(self.dev, self.tuning)
-        wp.launch_tiled(
-            kern,
-            dim=[(self.n + rows - 1) // rows],
-            inputs=[D, W if W is not None else self.dummy_w, int(W is not None), X_in, float(scale),
-                    self.state, X_out, self.rowstat],
-            block_dim=threads,
-            device=self.d,
-        )
+        parts = [(0, D)] if isinstance(D, wp.array) else list(zip(D.row_starts[:-1], D.tiles))
+        for row0, A in parts:
+            wp.launch_tiled(
+                kern,
+                dim=[(int(A.shape[0]) + rows - 1) // rows],
+                inputs=[A, W if W is not None else self.dummy_w, int(W is not None), int(row0), X_in,
+                        float(scale), self.state, X_out, self.rowstat],
+                block_dim=threads,
+                device=self.d,
+            )
 
     def matvec(self, A, Y, X_out):
         wp.launch_tiled(matvec_pass_kernel(GUTTMAN_ROWS), dim=[self.nblk], inputs=[A, Y, self.state, X_out],
