@@ -353,7 +353,9 @@ def plan_device_tiles(n: int, *, device, method: str = "fmm", consumer: str = "n
     device : str or Device
         A Warp device (``"cpu"`` or ``"cuda[:i]"``).
     method : {"fmm", "graph"}
-    consumer : {"none", "classical", "smacof"}
+    consumer : {"none", "classical", "smacof", "smacof_nonmetric"}
+        Non-metric SMACOF adds its sorted pair list (at most ``40`` bytes a
+        pair on the device, ``24`` on the host while it is sorted).
     bytes_per_cell : int
         Propagation scratch per (row, vertex) cell
         (:attr:`canonforms.kernels.geodesic.Propagator.bytes_per_cell`).
@@ -379,8 +381,8 @@ def plan_device_tiles(n: int, *, device, method: str = "fmm", consumer: str = "n
 
     if not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
-    if consumer not in ("none", "classical", "smacof"):
-        raise ValueError(f"consumer must be 'none', 'classical' or 'smacof' for device tiles, got {consumer!r}")
+    if consumer not in CONSUMERS:
+        raise ValueError(f"consumer must be one of {CONSUMERS}, got {consumer!r}")
     if method not in ("fmm", "graph"):
         raise ValueError(f"device tiles come from method 'fmm' or 'graph', got {method!r}")
     if not 0.0 <= reserve < 1.0:
@@ -403,19 +405,38 @@ def plan_device_tiles(n: int, *, device, method: str = "fmm", consumer: str = "n
     else:
         batch = max(1, min(int(batch_rows), trows))
     scratch = per_row * max(batch, 1)
-    parts = {"float32 matrix tiles": matrix, "propagation scratch": scratch}
+    where = "device" if gpu else "host"
+    parts = {f"{where} float32 matrix tiles": matrix}
+    dev_b = matrix  # the device column (host memory on the Warp CPU)
+    host_b = 0.0
+    # the consumer phase: the tiles and, for non-metric SMACOF, the sorted pair list
+    # (m = n (n - 1) / 2 pairs: 4 m bytes of packed pairs and, one pair a group at worst, 36 m of
+    # per-group disparities and PAVA blocks on the device; 24 m on the host while they are sorted)
+    m = n * (n - 1) / 2.0
+    cons_d = 40.0 * m if consumer == "smacof_nonmetric" else 0.0
+    cons_h = 24.0 * m if consumer == "smacof_nonmetric" else 0.0
+    if cons_d > scratch:
+        parts[f"{where} sorted pairs and group buffers"] = cons_d
+    else:
+        parts[f"{where} propagation scratch"] = scratch
+    dev_b += max(scratch, cons_d)
+    if cons_h:
+        parts["host pair sort"] = cons_h
+        host_b += cons_h
     job = f"all-pairs geodesics ({method}, device tiles)"
     if consumer != "none":
-        job += {"classical": " + classical scaling", "smacof": " + SMACOF"}[consumer]
-    total = matrix + scratch
-    where = "device" if gpu else "host"
+        job += {"classical": " + classical scaling", "smacof": " + SMACOF",
+                "smacof_nonmetric": " + non-metric SMACOF"}[consumer]
+    per_n2 = 4.0 + (20.0 if consumer == "smacof_nonmetric" else 0.0)
     return MemoryPlan(
         job=job, n=n, device=dev.name,
-        host_bytes=0 if gpu else int(total),
-        device_bytes=int(total) if gpu else 0,
+        host_bytes=int(host_b) if gpu else int(host_b + dev_b),
+        device_bytes=int(dev_b) if gpu else 0,
         host_free=hfree, device_free=dfree,
-        parts={f"{where} {k}": v for k, v in parts.items()},
+        parts=parts,
         reserve=float(reserve),
-        host_per_n2=0.0 if gpu else 4.0, device_per_n2=4.0 if gpu else 0.0,
+        host_per_n2=(12.0 if consumer == "smacof_nonmetric" else 0.0) if gpu else per_n2 + (
+            12.0 if consumer == "smacof_nonmetric" else 0.0),
+        device_per_n2=per_n2 if gpu else 0.0,
         tile_rows=trows, batch_rows=batch,
     )

@@ -4,8 +4,8 @@ Data: an ``(n, n)`` float32 matrix (an all-pairs geodesic matrix) stored as
 ``T`` row blocks ``tiles[t] = A[row_starts[t]:row_starts[t + 1], :]``, each a
 contiguous ``warp.array2d`` of fewer than ``2^31`` elements, so that every
 index inside a tile (and every launch over one) stays within 32 bits
-whatever ``n``: at n = 60,000 the matrix has 3.6e9 entries (14.4 GB), three
-tiles of 20,000 rows.  Consumers read the tiles in place:
+whatever ``n``: at n = 60,000 the matrix has 3.6e9 entries (14.4 GB), two
+tiles of 30,000 rows.  Consumers read the tiles in place:
 
 * :meth:`DeviceDistances.matmul` -- ``A @ X`` or ``(A * A) @ X`` (the squaring
   done on the fly, no ``D^2`` copy) for a thin ``X (n, m)``, one
@@ -15,6 +15,7 @@ tiles of 20,000 rows.  Consumers read the tiles in place:
   matrix that stays on the device);
 * the SMACOF Guttman pass (:mod:`canonforms.kernels.smacof.passes`), which takes
   a tile and its first row;
+* :meth:`DeviceDistances.take` -- the entries of a list of pairs;
 * :meth:`DeviceDistances.to_numpy` -- a host copy, only when asked.
 
 :func:`symmetrize_min_tiles` replaces ``A`` by ``min(A, A^T)`` in place, one
@@ -60,6 +61,16 @@ def _check_tile(A: wp.array2d(dtype=wp.float32), row0: int, flags: wp.array(dtyp
         wp.atomic_add(flags, 0, 1)
     if row0 + i == j:
         wp.atomic_max(stats, 0, wp.abs(v))
+
+
+@wp.kernel
+def _take_tile(A: wp.array2d(dtype=wp.float32), row0: int, I: wp.array(dtype=wp.int32),
+               J: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.float32)):
+    # out[p] = M[I[p], J[p]] for the pairs whose row lies in this tile
+    p = wp.tid()
+    r = I[p] - row0
+    if r >= 0 and r < A.shape[0]:
+        out[p] = A[r, J[p]]
 
 
 def tile_layout(n: int, tile_rows: int | None = None) -> np.ndarray:
@@ -211,6 +222,24 @@ class DeviceDistances:
         X = np.asarray(X)
         parts = [DeviceMatrix(t, device=self.device).matmul(X, squared=squared) for t in self.tiles]
         return np.concatenate(parts, axis=0)
+
+    def take(self, i, j) -> np.ndarray:
+        """The entries ``A[i[p], j[p]]`` of a list of pairs, gathered on the device: ``(m,) float64``."""
+        i = np.asarray(i, dtype=np.int64).reshape(-1)
+        j = np.asarray(j, dtype=np.int64).reshape(-1)
+        if i.shape != j.shape:
+            raise ValueError(f"i and j must have one shape, got {i.shape} and {j.shape}")
+        if i.size == 0:
+            return np.zeros(0)
+        if min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= self.n:
+            raise ValueError(f"pair indices must lie in [0, {self.n})")
+        d = self.device.warp_name
+        I = wp.array(i.astype(np.int32), dtype=wp.int32, device=d)
+        J = wp.array(j.astype(np.int32), dtype=wp.int32, device=d)
+        out = wp.zeros(i.size, dtype=wp.float32, device=d)
+        for a, t in zip(self.row_starts[:-1], self.tiles):
+            wp.launch(_take_tile, dim=i.size, inputs=[t, int(a), I, J, out], device=d)
+        return out.numpy().astype(np.float64)
 
     def check(self) -> tuple[int, float]:
         """``(entries that are NaN, inf or negative, max_i |A_ii|)``, computed on the device."""

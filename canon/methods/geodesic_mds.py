@@ -95,6 +95,21 @@ def _all_pairs(V, F, geodesic_method, device, consumer):
     return D
 
 
+def _device_tiles(V, F, geodesic_method, dev, consumer):
+    """The float32 all-pairs matrix as device row tiles (``all_pairs(out="device")``), its
+    tile plan checked first (MemoryPlanError before any large allocation)."""
+    from ..geodesics import GeodesicSolver
+
+    solver = GeodesicSolver(V, F, method=geodesic_method, device=dev.name)
+    return solver.all_pairs(dtype=np.float32, out="device", plan={"consumer": consumer})
+
+
+def _tiles_path(dev, geodesic_method, V, F) -> bool:
+    """Whether an all-pairs row keeps its matrix on the GPU as tiles: CUDA, fmm/graph, connected
+    (a connected mesh has no inf to replace, so finite_distances would be the identity)."""
+    return dev.is_cuda and geodesic_method != "heat" and _connected(V, F)
+
+
 def _connected(V, F) -> bool:
     from scipy.sparse.csgraph import connected_components
 
@@ -116,8 +131,9 @@ def classic_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", simpli
         Geodesics run there.  On CUDA (with the default
         :class:`canonforms.canon.mds.MdsTuning`, ``"fmm"``/``"graph"``
         geodesics of a connected mesh) the float32 distance matrix stays on
-        the device and classical scaling runs there too (block subspace
-        iteration, see :func:`canonforms.canon.mds.classical_scaling`);
+        the device as row tiles (:class:`canonforms.kernels.tiles.DeviceDistances`)
+        and classical scaling runs there too, reading them in place (block
+        subspace iteration, see :func:`canonforms.canon.mds.classical_scaling`);
         otherwise the matrix comes to the host and the eigensolver is scipy eigsh.
     geodesic_method : {"fmm", "heat", "graph"}
     simplify_to : int, optional
@@ -131,14 +147,10 @@ def classic_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", simpli
     on_device = dev.is_cuda and MdsTuning().subspace_on_cuda
 
     def embed(V, F):
-        if on_device and geodesic_method != "heat" and _connected(V, F):
-            from ..geodesics import geodesic_distances
-
-            # a connected mesh has no inf to replace (finite_distances is the identity): keep D on the GPU
-            _plan(V, geodesic_method, dev.name, "classical", dtype=np.float32, keep_on_device=True)
-            D = geodesic_distances(V, F, method=geodesic_method, device=dev.name, dtype=np.float32,
-                                   out="warp")
-            return classical_scaling(D, 3, device=dev.name, solver="subspace")
+        if on_device and _tiles_path(dev, geodesic_method, V, F):
+            # D stays on the GPU as float32 row tiles, squared on the fly by the subspace iteration
+            D = _device_tiles(V, F, geodesic_method, dev, "classical")
+            return classical_scaling(D, 3, solver="subspace")
         return classical_scaling(_all_pairs(V, F, geodesic_method, device, "classical"), 3)
 
     return _with_simplification(mesh, simplify_to, embed)
@@ -186,9 +198,17 @@ def ls_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", max_iter: i
     updates, the TOSCA defaults the benchmark used.
     """
     _check_common(geodesic_method, simplify_to)
+    from ...kernels.device import resolve_device
     from ..mds import smacof
 
+    dev = resolve_device(device)
+
     def embed(V, F):
+        if _tiles_path(dev, geodesic_method, V, F):
+            # on CUDA the Guttman pass and the classical start read the device tiles in place
+            D = _device_tiles(V, F, geodesic_method, dev, "smacof")
+            return smacof(D, n_components=3, metric=True, init="classical", max_iter=max_iter, rtol=rtol,
+                          device=dev.name).embedding_
         D = _all_pairs(V, F, geodesic_method, device, "smacof")
         return smacof(D, n_components=3, metric=True, init="classical", max_iter=max_iter, rtol=rtol,
                       device=device).embedding_
@@ -211,19 +231,38 @@ def nonmetric_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", max_
     changes no Stress-1) so that the canonical form keeps the mesh's size.
     """
     _check_common(geodesic_method, simplify_to)
+    from ...kernels.device import resolve_device
     from ..mds import smacof
 
+    dev = resolve_device(device)
+
     def embed(V, F):
-        D = _all_pairs(V, F, geodesic_method, device, "smacof_nonmetric")
+        from ...kernels.smacof.nonmetric import MAX_PAIRS_N
+
+        if len(V) > MAX_PAIRS_N:
+            raise ValueError(
+                f"nonmetric_mds packs a vertex pair into 32 bits: at most {MAX_PAIRS_N:,} vertices, got "
+                f"{len(V):,}. Alternatives: simplify_to={MAX_PAIRS_N}, ls_mds or classic_mds (metric), "
+                "accelerated_mds_10/20 or fast_mds (landmark rows only)")
+        tiles = _tiles_path(dev, geodesic_method, V, F)
+        if tiles:
+            # the pairs are sorted from one host tile at a time; the matrix stays on the GPU
+            D = _device_tiles(V, F, geodesic_method, dev, "smacof_nonmetric")
+        else:
+            D = _all_pairs(V, F, geodesic_method, device, "smacof_nonmetric")
         X = smacof(D, n_components=3, metric=False, init="classical", max_iter=max_iter, rtol=rtol,
-                   device=device).embedding_
-        d = np.linalg.norm(X[:, None, :] - X[None, :, :], axis=2) if len(X) <= 4000 else None
+                   device=dev.name if tiles else device).embedding_
+        small = len(X) <= 4000
+        if small and tiles:
+            D = D.to_numpy(np.float64)
+        d = np.linalg.norm(X[:, None, :] - X[None, :, :], axis=2) if small else None
         if d is None:
             # large meshes: the scale from a fixed random sample of pairs
             rng = np.random.default_rng(0)
             i = rng.integers(len(X), size=200_000)
             j = rng.integers(len(X), size=200_000)
-            num = float(np.dot(D[i, j], np.linalg.norm(X[i] - X[j], axis=1)))
+            dij = D.take(i, j) if tiles else D[i, j]
+            num = float(np.dot(dij, np.linalg.norm(X[i] - X[j], axis=1)))
             den = float(np.sum((X[i] - X[j]) ** 2))
         else:
             num, den = float((D * d).sum()), float((d * d).sum())
