@@ -1,23 +1,35 @@
-"""Full-resolution scaling: every all-pairs MDS row (and its accelerated peers) against n.
+"""Full-resolution scaling: every all-pairs MDS row (and its landmark peers) against n.
 
-``geodesics`` is the float32 all-pairs matrix alone (left on the device on a
-GPU); the other cases are registered methods, end to end.
+``geodesics`` is the float32 all-pairs matrix alone (on a GPU kept there as
+row tiles, ``GeodesicSolver.all_pairs(dtype=float32, out="device")``); the
+other cases are registered methods, end to end (``ls_mds`` runs exactly 100
+Guttman updates: ``rtol=0``).
 
 For each shape (an icosphere simplified to n vertices, and an evenly meshed
 bent tube -- a "real-like" elongated shape with long geodesics) and each n,
 each method runs in a fresh subprocess, so that its peak resident host memory
-(Linux ``VmHWM``) and, on CUDA, the peak of Warp's memory pool belong to that
-run alone.  A case first asks the memory plan (:mod:`canonforms.canon.memory`);
-a refused case is reported as such, with the plan's need, instead of being
-killed by the out-of-memory killer.  The time of the second run of a
-``--repeat`` is reported when ``--repeat 2`` (the first compiles kernels).
+(Linux ``VmHWM``) and, on CUDA, the peak of Warp's memory pool
+(``wp.get_mempool_used_mem_high``: every Warp allocation of the run, the
+tiles included) belong to that run alone.  On CUDA the subprocess first runs
+the same method on a 162-vertex icosphere (kernels compiled or loaded from
+Warp's cache outside the timed region), then times the case twice over in one
+run: end to end (wall clock, ``wp.synchronize_device`` at the end) and the
+device time (``wp.timing_begin``/``timing_end``: the sum of the kernel,
+graph and memset activities; host-device copies reported apart).  A case
+first asks the memory plan (:mod:`canonforms.canon.memory`); a refused case
+is reported as such, with the plan's need.  Each case has a timeout; a
+(method, shape) that timed out or failed is not run at larger n.  Results
+are rewritten after every case (partial results survive a killed run), and
+``--budget`` stops starting cases once that many seconds have passed.
+Nothing here launches a Warp CPU kernel under ``--device cuda``.
 
-Output: ``bench/results/bench_fullres_<device>.md`` / ``.json``: seconds,
-peak host and device bytes per (method, shape, n), and the exponent of a
-least-squares fit ``t ~ n^p`` per (method, shape) over the sizes that ran.
+Output: ``<out>/bench_fullres_<device><tag>.md`` / ``.json``: seconds,
+device seconds, peak host and device bytes per (method, shape, n), and the
+exponent of a least-squares fit ``t ~ n^p`` per (method, shape) over the
+sizes that ran.
 
-    python bench/bench_fullres.py --device cpu --sizes 2000,5000,10000,20000
-    python bench/bench_fullres.py --device cuda --sizes 2000,5000,10000,20000,50000
+    python bench/bench_fullres.py --device cpu --sizes 2000,5000
+    python bench/bench_fullres.py --device cuda --sizes 2000,5000,10000,20000,50000 --shapes sphere
 """
 
 from __future__ import annotations
@@ -29,6 +41,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -36,59 +49,88 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import cpu_model, device_name  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-METHODS = ("geodesics", "classic_mds", "ls_mds", "nonmetric_mds", "fast_mds", "accelerated_mds_10", "accelerated_mds_20")
+METHODS = ("geodesics", "classic_mds", "ls_mds", "nonmetric_mds", "fast_mds", "accelerated_mds_10",
+           "accelerated_mds_20")
+#: method parameters of the timed runs
+PARAMS = {"ls_mds": {"max_iter": 100, "rtol": 0.0}}
+#: consumers of the memory plan, per all-pairs method
+CONSUMER = {"geodesics": "none", "classic_mds": "classical", "ls_mds": "smacof", "nonmetric_mds": "smacof_nonmetric"}
 
 _CASE = r"""
 import json, sys, time
 import numpy as np
 sys.path.insert(0, {bench!r})
-from canonforms.canon import Mesh, canonical_form, simplify
-from canonforms.canon.memory import MemoryPlanError
+from canonforms.canon import GeodesicSolver, Mesh, canonical_form
+from canonforms.canon.memory import MemoryPlanError, plan_all_pairs
 from canonforms.canon.meshops import icosphere
-from common import bent_tube
 
 def status(key):
     for line in open("/proc/self/status"):
         if line.startswith(key):
             return int(line.split()[1]) * 1024
 
-shape, n, method, device, repeat = {shape!r}, {n}, {method!r}, {device!r}, {repeat}
-if shape == "sphere":
-    s = max(0, int(np.ceil(np.log((n - 2) / 10) / np.log(4))))
-    V, F = icosphere(s)
-    mesh = Mesh(V, F)
-    if len(V) > n:
-        mesh = simplify(mesh, n)
-else:
-    V, F = bent_tube(n)
-    mesh = Mesh(V, F)
+method, device, params, consumer = {method!r}, {device!r}, {params!r}, {consumer!r}
+z = np.load({mesh!r})
+mesh = Mesh(z["V"], z["F"])
+n = int(mesh.n_vertices)
+cuda = device.startswith("cuda")
 wp = None
-if device.startswith("cuda"):
+if cuda:
     import warp as wp
     wp.init()
-res = dict(shape=shape, n=int(mesh.n_vertices), method=method)
+
+def run(m):
+    if method == "geodesics":
+        if cuda:
+            return GeodesicSolver(m, device=device).all_pairs(dtype=np.float32, out="device")
+        return GeodesicSolver(m, device=device).all_pairs(dtype=np.float32)
+    return canonical_form(m, method, device=device, **params).vertices
+
+res = dict(n=n, method=method)
 try:
-    for r in range(repeat):
-        open("/proc/self/clear_refs", "w").write("5")
-        base = status("VmRSS:")
-        t = time.perf_counter()
-        if method == "geodesics":
-            # the all-pairs matrix alone: float32, left on the device on a GPU
-            from canonforms.canon import geodesic_distances
-            out = "warp" if wp is not None else "numpy"
-            D = geodesic_distances(mesh.vertices, mesh.faces, device=device, dtype=np.float32, out=out)
-            X = np.zeros((1, 3))
+    if consumer is not None:
+        if cuda:
+            plan = GeodesicSolver(mesh, device=device).tile_plan(consumer=consumer)
         else:
-            X = canonical_form(mesh, method, device=device).vertices
-        if wp is not None:
-            wp.synchronize_device(device)
-        res["seconds"] = time.perf_counter() - t
+            plan = plan_all_pairs(n, device=device, consumer=consumer,
+                                  dtype=np.float32 if method == "geodesics" else np.float64)
+        res["plan_device_bytes"] = int(plan.device_bytes)
+        res["plan_host_bytes"] = int(plan.host_bytes)
+        plan.check()
+    if cuda:
+        V, F = icosphere(2)
+        run(Mesh(V, F))  # compile (or load) the kernels outside the timed region
+        wp.synchronize_device(device)
+        res["device_total_bytes"] = int(wp.get_device(device).total_memory)
+        res["card"] = f"{{device}} ({{wp.get_device(device).name}})"
+    open("/proc/self/clear_refs", "w").write("5")
+    base = status("VmRSS:")
+    timing = cuda and hasattr(wp, "timing_begin")
+    if timing:
+        wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    t = time.perf_counter()
+    X = run(mesh)
+    if cuda:
+        wp.synchronize_device(device)
+    res["seconds"] = time.perf_counter() - t
+    if timing:
+        acts = wp.timing_end()
+        cp = sum(a.elapsed for a in acts if a.filter == wp.TIMING_MEMCPY)
+        res["device_seconds"] = (sum(a.elapsed for a in acts) - cp) / 1e3
+        res["memcpy_seconds"] = cp / 1e3
+        res["device_activities"] = len(acts)
     res["peak_host_bytes"] = status("VmHWM:")
     res["host_growth_bytes"] = status("VmHWM:") - base
-    res["finite"] = bool(np.isfinite(X).all())
-    if method == "geodesics" and mesh.n_vertices <= 20000:
-        res["finite"] = bool(np.isfinite(D.numpy() if wp is not None else D).all())
-    if wp is not None:
+    if method == "geodesics":
+        if cuda:
+            res["tiles"] = len(X.tiles)
+            bad, diag = X.check()
+            res["finite"] = bad == 0
+        else:
+            res["finite"] = bool(np.isfinite(X).all())
+    else:
+        res["finite"] = bool(np.isfinite(X).all())
+    if cuda:
         res["peak_device_bytes"] = int(wp.get_mempool_used_mem_high(device))
 except MemoryPlanError as e:
     res["refused"] = str(e)
@@ -96,23 +138,51 @@ print("RESULT " + json.dumps(res))
 """
 
 
-def run_case(shape, n, method, device, repeat, timeout):
-    code = _CASE.format(bench=str(ROOT / "bench"), shape=shape, n=n, method=method, device=device, repeat=repeat)
+def make_mesh(shape: str, n: int, cache: Path) -> Path:
+    """The (shape, n) mesh as ``V``/``F`` in an ``.npz`` under ``cache`` (built once, host numpy only)."""
+    path = cache / f"{shape}_{n}.npz"
+    if path.exists():
+        return path
+    import numpy as np
+
+    from canonforms.canon import Mesh, simplify
+    from canonforms.canon.meshops import icosphere
+
+    if shape == "sphere":
+        s = max(0, int(np.ceil(np.log((n - 2) / 10) / np.log(4))))
+        V, F = icosphere(s)
+        if len(V) > n:
+            m = simplify(Mesh(V, F), n)
+            V, F = m.vertices, m.faces
+    elif shape == "tube":
+        from common import bent_tube
+
+        V, F = bent_tube(n)
+    else:
+        raise ValueError(f"shape must be 'sphere' or 'tube', got {shape!r}")
+    np.savez(path, V=np.asarray(V, np.float64), F=np.asarray(F, np.int64))
+    return path
+
+
+def run_case(mesh: Path, shape, n, method, device, timeout):
+    consumer = CONSUMER.get(method)
+    code = _CASE.format(bench=str(ROOT / "bench"), mesh=str(mesh), method=method, device=device,
+                        params=PARAMS.get(method, {}), consumer=consumer)
     t = time.perf_counter()
+    base = dict(shape=shape, n=n, method=method)
     try:
         p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
-        return dict(shape=shape, n=n, method=method, error=f"timed out after {timeout} s")
+        return dict(base, error=f"timed out after {timeout:.0f} s")
     for line in p.stdout.splitlines():
         if line.startswith("RESULT "):
-            return json.loads(line[7:])
+            return dict(base, **json.loads(line[7:]))
     tail = (p.stderr or p.stdout).strip().splitlines()[-3:]
-    return dict(shape=shape, n=n, method=method, error=f"exit {p.returncode} after "
-                f"{time.perf_counter() - t:.0f} s: {' | '.join(tail)}")
+    return dict(base, error=f"exit {p.returncode} after {time.perf_counter() - t:.0f} s: {' | '.join(tail)}")
 
 
-def fit_exponent(rows):
-    pts = [(math.log(r["n"]), math.log(r["seconds"])) for r in rows if r.get("seconds")]
+def fit_exponent(rows, key="seconds"):
+    pts = [(math.log(r["n"]), math.log(r[key])) for r in rows if r.get(key)]
     if len(pts) < 2:
         return None
     mx = sum(p[0] for p in pts) / len(pts)
@@ -125,55 +195,95 @@ def gib(b):
     return "-" if b is None else f"{b / 2**30:.2f}"
 
 
+def sec(x):
+    return "-" if x is None else f"{x:.3f}"
+
+
+def write(out: Path, stem: str, meta: dict, rows: list, shapes, methods):
+    fits = {}
+    for sh in shapes:
+        for m in methods:
+            sel = [r for r in rows if r["shape"] == sh and r["method"] == m]
+            fits[f"{m}/{sh}"] = dict(seconds=fit_exponent(sel), device_seconds=fit_exponent(sel, "device_seconds"))
+    lines = [f"# Full-resolution scaling ({meta['device']})", ""] + [f"- {k}: {v}" for k, v in meta.items()] + [
+        "", "seconds: end to end (wall); device s: CUDA kernel + graph + memset time (wp.timing_begin), "
+        "copies apart; peak device: wp.get_mempool_used_mem_high (every Warp allocation); plan: the memory "
+        "plan's estimate (device on a GPU, host on the CPU); the host figures are VmHWM.", "",
+        "| method | shape | n | seconds | device s | copy s | peak host GiB | host growth GiB | peak device GiB "
+        "| plan GiB | note |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    # the plan's figure of the memory the case fills: the device on a GPU, the host on the CPU
+    plan_key = "plan_device_bytes" if meta["device"].startswith("cuda") else "plan_host_bytes"
+    for r in rows:
+        note = r.get("error") or ("refused by the memory plan" if "refused" in r else "")
+        if "refused" in r:
+            note += ": " + r["refused"].split(";")[0]
+        if r.get("finite") is False:
+            note += " NON-FINITE OUTPUT"
+        lines.append(f"| {r['method']} | {r['shape']} | {r['n']} | {sec(r.get('seconds'))} | "
+                     f"{sec(r.get('device_seconds'))} | {sec(r.get('memcpy_seconds'))} | "
+                     f"{gib(r.get('peak_host_bytes'))} | {gib(r.get('host_growth_bytes'))} | "
+                     f"{gib(r.get('peak_device_bytes'))} | {gib(r.get(plan_key))} | {note} |")
+    lines += ["", "Fitted exponent p of t ~ n^p (over the sizes that ran; end to end / device):", ""]
+    for k, v in fits.items():
+        a = "-" if v["seconds"] is None else f"{v['seconds']:.2f}"
+        b = "-" if v["device_seconds"] is None else f"{v['device_seconds']:.2f}"
+        lines.append(f"- {k}: {a} / {b}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{stem}.md").write_text("\n".join(lines) + "\n")
+    (out / f"{stem}.json").write_text(json.dumps(dict(meta=meta, rows=rows, exponents=fits), indent=1))
+    return lines
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--sizes", default="2000,5000,10000,20000")
     ap.add_argument("--shapes", default="sphere,tube")
     ap.add_argument("--methods", default=",".join(METHODS))
-    ap.add_argument("--repeat", type=int, default=1, help="runs a case; the last is timed (2: exclude compiles)")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds a case")
+    ap.add_argument("--budget", type=float, default=None, help="start no case after this many seconds")
     ap.add_argument("--tag", default="")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results"))
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",")]
     methods = a.methods.split(",")
-    rows = []
-    try:
-        from tqdm import tqdm
-    except ImportError:  # the GPU box may lack it
-        def tqdm(x, **_):
-            return x
-    cases = [(sh, n, m) for sh in a.shapes.split(",") for n in sizes for m in methods]
-    for sh, n, m in tqdm(cases, desc="cases"):
-        r = run_case(sh, n, m, a.device, a.repeat, a.timeout)
-        rows.append(r)
-        print(json.dumps(r), flush=True)
-    meta = dict(date=time.strftime("%Y-%m-%d %H:%M"), device=a.device, card=device_name(a.device), cpu=cpu_model(),
-                cores=os.cpu_count(), python=platform.python_version(), repeat=a.repeat)
-    fits = {}
-    for sh in a.shapes.split(","):
-        for m in methods:
-            p = fit_exponent([r for r in rows if r["shape"] == sh and r["method"] == m])
-            fits[f"{m}/{sh}"] = p
-    lines = [f"# Full-resolution scaling ({a.device})", ""] + [f"- {k}: {v}" for k, v in meta.items()] + [
-        "", "| method | shape | n | seconds | peak host GiB | host growth GiB | peak device GiB | note |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for r in rows:
-        note = r.get("error") or ("refused by the memory plan" if "refused" in r else "")
-        if "refused" in r:
-            note += ": " + r["refused"].split(";")[0]
-        sec = f"{r['seconds']:.3f}" if "seconds" in r else "-"
-        lines.append(f"| {r['method']} | {r['shape']} | {r['n']} | {sec} | {gib(r.get('peak_host_bytes'))} | "
-                     f"{gib(r.get('host_growth_bytes'))} | {gib(r.get('peak_device_bytes'))} | {note} |")
-    lines += ["", "Fitted exponent p of t ~ n^p (over the sizes that ran):", ""]
-    lines += [f"- {k}: {'-' if v is None else f'{v:.2f}'}" for k, v in fits.items()]
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
+    shapes = a.shapes.split(",")
+    for m in methods:
+        if m not in METHODS:
+            raise SystemExit(f"unknown method {m!r}; choose from {METHODS}")
+    t0 = time.perf_counter()
+    # on CUDA the card is named by the first case (the parent opens no CUDA context: it would hold
+    # device memory the cases then lack)
+    card = "-" if a.device.startswith("cuda") else device_name(a.device)
+    meta = dict(date=time.strftime("%Y-%m-%d %H:%M"), device=a.device, card=card, cpu=cpu_model(),
+                cores=os.cpu_count(), python=platform.python_version(), timeout_s=a.timeout,
+                ls_mds="100 Guttman updates (rtol=0)")
     stem = f"bench_fullres_{a.device.replace(':', '')}{a.tag}"
-    (out / f"{stem}.md").write_text("\n".join(lines) + "\n")
-    (out / f"{stem}.json").write_text(json.dumps(dict(meta=meta, rows=rows, exponents=fits), indent=1))
-    print("\n".join(lines))
+    out = Path(a.out)
+    rows = []
+    failed = set()
+    with tempfile.TemporaryDirectory(prefix="fullres_meshes_") as tmp:
+        cache = Path(tmp)
+        for sh in shapes:
+            for n in sizes:
+                mesh = None
+                for m in methods:
+                    if a.budget is not None and time.perf_counter() - t0 > a.budget:
+                        r = dict(shape=sh, n=n, method=m, error=f"not run: --budget {a.budget:.0f} s spent")
+                    elif (m, sh) in failed:
+                        r = dict(shape=sh, n=n, method=m, error="not run: failed or timed out at a smaller n")
+                    else:
+                        mesh = mesh or make_mesh(sh, n, cache)
+                        r = run_case(mesh, sh, n, m, a.device, a.timeout)
+                        if "error" in r:
+                            failed.add((m, sh))
+                        if "card" in r:
+                            meta["card"] = r["card"]
+                    rows.append(r)
+                    print(json.dumps(r), flush=True)
+                    write(out, stem, meta, rows, shapes, methods)
+    print("\n".join(write(out, stem, meta, rows, shapes, methods)))
 
 
 if __name__ == "__main__":

@@ -374,7 +374,7 @@ def test_guttman_pass_variants(device, rng, n):
         rowstat = wp.zeros((n, 2), dtype=wp.float32, device=device)
         state = wp.array(np.array([-1], np.int32), dtype=wp.int32, device=device)
         wp.launch_tiled(kern, dim=[(n + rows - 1) // rows], block_dim=BLOCK, device=device, inputs=[
-            Dw, wp.zeros((1, 1), dtype=wp.float32, device=device), 0, Xw, 1.0 / n, state, out, rowstat])
+            Dw, wp.zeros((1, 1), dtype=wp.float32, device=device), 0, 0, Xw, 1.0 / n, state, out, rowstat])
         Xn = out.numpy().astype(np.float64)
         st = rowstat.numpy().astype(np.float64).sum(axis=0)
         err = np.abs(Xn - Xr).max() / np.abs(Xr).max()
