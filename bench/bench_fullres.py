@@ -5,8 +5,11 @@ row tiles, ``GeodesicSolver.all_pairs(dtype=float32, out="device")``); the
 other cases are registered methods, end to end (``ls_mds`` runs exactly 100
 Guttman updates: ``rtol=0``).
 
-For each shape (an icosphere simplified to n vertices, and an evenly meshed
-bent tube -- a "real-like" elongated shape with long geodesics) and each n,
+For each shape (an even unit sphere of exactly n vertices -- a Fibonacci
+lattice triangulated by its convex hull, icosphere-like but of any n and
+without the quadric simplification an icosphere would need, which the GPU
+machine lacks -- and an evenly meshed bent tube, a "real-like" elongated
+shape with long geodesics) and each n,
 each method runs in a fresh subprocess, so that its peak resident host memory
 (Linux ``VmHWM``) and, on CUDA, the peak of Warp's memory pool
 (``wp.get_mempool_used_mem_high``: every Warp allocation of the run, the
@@ -145,18 +148,11 @@ def make_mesh(shape: str, n: int, cache: Path) -> Path:
         return path
     import numpy as np
 
-    from canonforms.canon import Mesh, simplify
-    from canonforms.canon.meshops import icosphere
+    from common import bent_tube, fibonacci_sphere
 
     if shape == "sphere":
-        s = max(0, int(np.ceil(np.log((n - 2) / 10) / np.log(4))))
-        V, F = icosphere(s)
-        if len(V) > n:
-            m = simplify(Mesh(V, F), n)
-            V, F = m.vertices, m.faces
+        V, F = fibonacci_sphere(n)
     elif shape == "tube":
-        from common import bent_tube
-
         V, F = bent_tube(n)
     else:
         raise ValueError(f"shape must be 'sphere' or 'tube', got {shape!r}")
@@ -258,7 +254,8 @@ def main(argv=None):
     card = "-" if a.device.startswith("cuda") else device_name(a.device)
     meta = dict(date=time.strftime("%Y-%m-%d %H:%M"), device=a.device, card=card, cpu=cpu_model(),
                 cores=os.cpu_count(), python=platform.python_version(), timeout_s=a.timeout,
-                ls_mds="100 Guttman updates (rtol=0)")
+                ls_mds="100 Guttman updates (rtol=0)", sphere="Fibonacci-lattice unit sphere (convex hull), n exact",
+                tube="bench.common.bent_tube(n)")
     stem = f"bench_fullres_{a.device.replace(':', '')}{a.tag}"
     out = Path(a.out)
     rows = []

@@ -292,6 +292,11 @@ def propagate_all_pairs_tiles(prop: Propagator, *, tri: bool = True, symmetric: 
     n = topo.n
     D = DeviceDistances.empty(n, prop.dev, tile_rows)
     d = prop.dev.name
+    if len(D.tiles) == 1 and (batch_size is None or batch_size >= n):
+        # one tile, one batch: the one-matrix path, its minimum fused into the output kernel
+        K = prop.run(np.arange(n, dtype=np.int64), tri=tri)
+        _emit(prop, K, D.tiles[0], n, use_map=int(not symmetric), row0=0, symmetric=int(symmetric))
+        return D
     for (a, b), tile in zip(zip(D.row_starts[:-1], D.row_starts[1:]), D.tiles):
         a, b = int(a), int(b)
         ks = np.sort(topo.inv[a:b].astype(np.int64))  # the tile's sources, kernel order
