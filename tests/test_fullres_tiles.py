@@ -10,6 +10,7 @@ from canonforms.canon.memory import MemoryPlanError, plan_device_tiles
 from canonforms.kernels.geodesic import GeodesicTuning
 from canonforms.kernels.tiles import MAX_TILE_ELEMENTS, DeviceDistances, tile_layout
 
+from conftest import needs_warp_cpu
 from meshes import bent_tube
 
 GIB = 2 ** 30
@@ -128,6 +129,7 @@ def test_ls_mds_tiled_equals_untiled(device, tube):
     np.testing.assert_allclose(r2.history_[0], smacof(T, init=X0, max_iter=0).history_[0], rtol=1e-6)
 
 
+@needs_warp_cpu
 def test_nonmetric_tiled_equals_untiled(tube):
     V, F = tube
     T = _tiles(V, F, "cpu", 7)
@@ -165,12 +167,18 @@ def test_device_plan_refuses_and_accepts(tube):
     assert plan_device_tiles(m, device="cpu", host_free=8 * GIB).fits
     nm = plan_device_tiles(20_000, device="cpu", consumer="smacof_nonmetric", host_free=8 * GIB)
     assert not nm.fits and "sorted pairs" in str(nm.explain())
-    # the solver checks the plan before it allocates the tiles
+
+
+def test_solver_checks_the_tile_plan_first(device, tube):
+    """A fake free-memory figure (host on the Warp CPU, device on a GPU), passed in."""
+    if device.startswith("opencl"):
+        pytest.skip("device tiles are Warp arrays")
     V, F = tube
-    s = GeodesicSolver(V, F, device="cpu")
-    with pytest.raises(MemoryPlanError):
-        s.all_pairs(dtype=np.float32, out="device", plan={"host_free": 302 * 302 * 4})
-    T = s.all_pairs(dtype=np.float32, out="device", plan={"host_free": 64 * 2 ** 20})
-    assert T.n == 302
+    s = GeodesicSolver(V, F, device=device)
+    small = 302 * 302 * 4  # the matrix alone: no room for a batch
+    with pytest.raises(MemoryPlanError, match="no room for a propagation batch"):
+        s.all_pairs(dtype=np.float32, out="device", plan={"host_free": small, "device_free": small})
+    T = s.all_pairs(dtype=np.float32, out="device", plan={"host_free": 64 * 2 ** 20, "device_free": 64 * 2 ** 20})
+    assert T.n == 302 and T.device.name == s.device.name
     with pytest.raises(ValueError, match="float32"):
         s.all_pairs(out="device")
