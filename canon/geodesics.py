@@ -38,7 +38,10 @@ GPU: ``device="cuda"`` runs the ``lanes`` schedule for batches of 1024 rows or
 more (all pairs), ``sweep`` for smaller ones; both are not bit-reproducible
 (blocks race on their halos; values agree to ``TOL.float32_rel``, in practice
 about ``1e-6`` relative, between runs).  ``all_pairs(dtype=np.float32)``
-halves the copy off the device and ``out="warp"`` skips it.
+halves the copy off the device and ``out="warp"`` skips it; ``out="device"``
+keeps the float32 matrix there as row tiles of fewer than ``2^31`` entries
+(:class:`canonforms.kernels.tiles.DeviceDistances`, any n whose ``4 n^2``
+bytes fit the device), which classical scaling and SMACOF read in place.
 
 Disconnected meshes: the distance between vertices of different connected
 components is ``+inf`` for every method.  Methods that need finite numbers

@@ -622,7 +622,11 @@ def smacof(D, *, n_components: int = 3, metric: bool = True, init=None, weights=
             raise ValueError(f"dissimilarities D has {n_bad} NaN/inf/negative entries"
                              " (disconnected mesh? use canonforms.canon.geodesics.finite_distances)")
         if diag > 0:
-            raise ValueError(f"dissimilarities D must have a zero diagonal, got max |D_ii| = {diag:.3g}")
+            # the host check's tolerance, against the RMS dissimilarity (one pass over the tiles)
+            rms = float(np.sqrt(max(D.matmul(np.ones(D.n), squared=True).sum() / D.n / D.n, 0.0)))
+            if diag > tol.symmetric_rel * rms:
+                raise ValueError(f"dissimilarities D must have a zero diagonal, got max |D_ii| = {diag:.3g}"
+                                 f" (RMS dissimilarity {rms:.3g})")
     else:
         D = _as_dissimilarities(D, tol=tol)
     n = D.shape[0]

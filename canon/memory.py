@@ -28,6 +28,13 @@ Estimates (``s`` = bytes of the matrix dtype, 8 for float64, 4 for float32;
   pass), on the device where it runs; non-metric ``+ 6 n^2`` more (the
   sorted pair list).
 
+* device row tiles (``GeodesicSolver.all_pairs(dtype=float32, out="device")``,
+  :func:`plan_device_tiles`): device ``4 n^2 + c b n`` (the tiles and one
+  propagation batch, ``c`` the schedule's bytes per cell, ``b`` chosen from
+  what the tiles leave free); classical scaling and metric SMACOF read the
+  tiles in place (O(n) more), non-metric SMACOF adds its sorted pairs
+  (``40`` bytes a pair on the device, ``24`` on the host while sorted).
+
 The plan of each memory is the larger of its two phases (the propagation's
 scratch is gone when the consumer starts).
 On the Warp CPU the "device" is host memory, so its bytes are added to the

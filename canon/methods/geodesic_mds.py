@@ -21,7 +21,14 @@ Memory: the all-pairs rows (classic, LS, non-metric) check their memory plan
 (:mod:`canonforms.canon.memory`) before the geodesics run and raise
 :class:`~canonforms.canon.memory.MemoryPlanError` -- naming the need, the
 free memory and the options -- when the matrix and the solver's copies
-cannot fit; ``simplify_to=`` or an accelerated row then runs instead.
+cannot fit; ``simplify_to=`` or an accelerated row then runs instead.  On
+CUDA (``"fmm"``/``"graph"`` geodesics of a connected mesh) classic, LS and
+non-metric MDS keep the float32 matrix on the device as row tiles
+(:class:`canonforms.kernels.tiles.DeviceDistances`, planned by
+:func:`canonforms.canon.memory.plan_device_tiles`) and read it in place: no
+host copy of the matrix.  Non-metric MDS packs a pair into 32 bits: at most
+65,536 vertices (a clear ValueError beyond, naming the alternatives).  The
+accelerated rows and ``fast_mds`` compute landmark / pivot rows only.
 
 Disconnected meshes: geodesics between components are infinite; they are
 replaced by the largest finite distance (``finite_distances(D, fill="max")``),
