@@ -25,8 +25,10 @@ Estimates (``s`` = bytes of the matrix dtype, 8 for float64, 4 for float32;
 * classical scaling: the matrix ``+ n^2 s`` for ``D^2`` (host), or
   ``+ 4 n^2`` for a float32 ``D^2`` on a GPU;
 * metric SMACOF: the matrix ``+ 4 n^2`` (float32 ``D`` for the Guttman
-  pass), on the device where it runs; non-metric ``+ 6 n^2`` more (the
-  sorted pair list).
+  pass), on the device where it runs; non-metric ``+ 20 n^2`` more (the
+  sorted pair list and, one pair a group at worst, the per-group
+  disparities and PAVA blocks: 40 bytes a pair; the host sort's 24 bytes a
+  pair come and go before).
 
 * device row tiles (``GeodesicSolver.all_pairs(dtype=float32, out="device")``,
   :func:`plan_device_tiles`): device ``4 n^2 + c b n`` (the tiles and one
@@ -297,7 +299,7 @@ def plan_all_pairs(n: int, *, device, method: str = "fmm", dtype=np.float64, con
             resident_h = s
     extra = {"none": {}, "classical": {"squared matrix (D^2)": 4.0 if gpu else float(s)},
              "smacof": {"float32 D": 4.0},
-             "smacof_nonmetric": {"float32 D": 4.0, "sorted pairs": 6.0}}[consumer]
+             "smacof_nonmetric": {"float32 D": 4.0, "sorted pairs and group buffers": 20.0}}[consumer]
     cons_h: dict[str, float] = {}
     cons_d: dict[str, float] = {}
     if consumer != "none":
