@@ -12,6 +12,8 @@ from canonforms.canon import GeodesicSolver, Mesh, canonical_form, geodesic_dist
 from canonforms.canon.memory import MemoryPlanError, plan_all_pairs
 from canonforms.canon.meshops import icosphere
 
+from conftest import needs_warp_cpu
+
 GIB = 2 ** 30
 
 
@@ -69,6 +71,7 @@ def test_rows_fail_fast_on_a_mesh_this_machine_cannot_hold():
         geodesic_distances(V, F, device="cpu")
 
 
+@needs_warp_cpu
 def test_memmap_matrix_equals_in_memory(tmp_path):
     V, F = icosphere(3)  # 642 vertices, several batches of 100 rows
     D = geodesic_distances(V, F, device="cpu", batch_size=100)
@@ -81,6 +84,7 @@ def test_memmap_matrix_equals_in_memory(tmp_path):
     np.testing.assert_allclose(geodesic_distances(V, F, method="heat", out=mh), Dh, rtol=1e-12, atol=1e-12)
 
 
+@needs_warp_cpu
 def test_classical_scaling_streams_a_memmap(tmp_path):
     from canonforms.canon.mds import classical_scaling
 
@@ -95,6 +99,7 @@ def test_classical_scaling_streams_a_memmap(tmp_path):
     np.testing.assert_allclose(np.abs(Xm), np.abs(X), rtol=1e-8, atol=1e-8 * np.abs(X).max())
 
 
+@needs_warp_cpu
 def test_plan_bounds_the_measured_peak():
     """The plan is an upper bound of the peak resident memory of classic MDS (Warp CPU)."""
     code = textwrap.dedent("""
