@@ -182,3 +182,22 @@ def test_solver_checks_the_tile_plan_first(device, tube):
     assert T.n == 302 and T.device.name == s.device.name
     with pytest.raises(ValueError, match="float32"):
         s.all_pairs(out="device")
+
+
+def test_mds_rows_on_cuda_read_the_tiles(device, tube):
+    """On CUDA the LS and non-metric rows keep D on the device as tiles: the same forms as SMACOF
+    of the host matrix (up to the GPU geodesics' rounding and a rigid motion)."""
+    if not device.startswith("cuda"):
+        pytest.skip("the MDS rows keep D on the device as tiles only on CUDA")
+    from canonforms.canon import Mesh, canonical_form, geodesic_distances
+    from test_mds import _procrustes_residual
+
+    V, F = tube
+    m = Mesh(V, F)
+    Dh = geodesic_distances(V, F, device=device)
+    X0 = classical_scaling(Dh, 3, device=device, solver="subspace")
+    ref = smacof(Dh, init=X0, max_iter=20, rtol=0.0, device=device).embedding_
+    X = canonical_form(m, "ls_mds", device=device, max_iter=20, rtol=0.0).vertices
+    assert _procrustes_residual(ref, X) < 1e-3 * np.abs(ref).max()
+    Xn = canonical_form(m, "nonmetric_mds", device=device, max_iter=10).vertices
+    assert np.isfinite(Xn).all() and Xn.std(axis=0).min() > 0
