@@ -25,8 +25,17 @@ Estimates (``s`` = bytes of the matrix dtype, 8 for float64, 4 for float32;
 * classical scaling: the matrix ``+ n^2 s`` for ``D^2`` (host), or
   ``+ 4 n^2`` for a float32 ``D^2`` on a GPU;
 * metric SMACOF: the matrix ``+ 4 n^2`` (float32 ``D`` for the Guttman
-  pass), on the device where it runs; non-metric ``+ 6 n^2`` more (the
-  sorted pair list).
+  pass), on the device where it runs; non-metric ``+ 20 n^2`` more (the
+  sorted pair list and, one pair a group at worst, the per-group
+  disparities and PAVA blocks: 40 bytes a pair; the host sort's 24 bytes a
+  pair come and go before).
+
+* device row tiles (``GeodesicSolver.all_pairs(dtype=float32, out="device")``,
+  :func:`plan_device_tiles`): device ``4 n^2 + c b n`` (the tiles and one
+  propagation batch, ``c`` the schedule's bytes per cell, ``b`` chosen from
+  what the tiles leave free); classical scaling and metric SMACOF read the
+  tiles in place (O(n) more), non-metric SMACOF adds its sorted pairs
+  (``40`` bytes a pair on the device, ``24`` on the host while sorted).
 
 The plan of each memory is the larger of its two phases (the propagation's
 scratch is gone when the consumer starts).
@@ -50,6 +59,7 @@ __all__ = [
     "available_host_bytes",
     "available_device_bytes",
     "plan_all_pairs",
+    "plan_device_tiles",
 ]
 
 #: the consumers of an all-pairs matrix that :func:`plan_all_pairs` knows
@@ -136,9 +146,13 @@ class MemoryPlan:
     reserve: float = 0.1
     host_per_n2: float = field(default=0.0, repr=False)
     device_per_n2: float = field(default=0.0, repr=False)
+    tile_rows: int | None = None
+    batch_rows: int | None = None
 
     @property
     def fits(self) -> bool:
+        if self.batch_rows is not None and self.batch_rows < 1:
+            return False
         if self.host_bytes > (1.0 - self.reserve) * self.host_free:
             return False
         if self.device_free is not None and self.device_bytes > (1.0 - self.reserve) * self.device_free:
@@ -159,6 +173,11 @@ class MemoryPlan:
         return int(np.sqrt(min(limits))) if limits else self.n
 
     def explain(self) -> str:
+        if self.tile_rows is not None and self.batch_rows is not None and self.batch_rows < 1:
+            free = self.device_free if self.device_free is not None else self.host_free
+            return (f"{self.job} at n = {self.n:,}: the {4 * self.n ** 2 / _GIB:.1f} GiB float32 matrix leaves "
+                    f"no room for a propagation batch of one row ({free / _GIB:.1f} GiB free on {self.device}, "
+                    f"{int((1 - self.reserve) * 100)}% usable). " + self._options())
         need = [f"{self.host_bytes / _GIB:.1f} GiB of host memory ({self.host_free / _GIB:.1f} GiB free)"]
         if self.device_free is not None:
             need.append(f"{self.device_bytes / _GIB:.1f} GiB on {self.device} "
@@ -166,7 +185,10 @@ class MemoryPlan:
         terms = ", ".join(f"{k} {v / _GIB:.2f} GiB" for k, v in self.parts.items())
         return (
             f"{self.job} at n = {self.n:,} needs about {' and '.join(need)} [{terms}]; "
-            f"{int((1 - self.reserve) * 100)}% of the free memory may be used. "
+            f"{int((1 - self.reserve) * 100)}% of the free memory may be used. " + self._options())
+
+    def _options(self) -> str:
+        return (
             f"Options: simplify the mesh (simplify_to={self.largest_n():,} or fewer vertices fits), "
             "use a method that needs no all-pairs matrix (accelerated_mds_10, accelerated_mds_20, "
             "fast_mds, gps), run on a device with more memory (device='cuda'), or, for the geodesic "
@@ -277,7 +299,7 @@ def plan_all_pairs(n: int, *, device, method: str = "fmm", dtype=np.float64, con
             resident_h = s
     extra = {"none": {}, "classical": {"squared matrix (D^2)": 4.0 if gpu else float(s)},
              "smacof": {"float32 D": 4.0},
-             "smacof_nonmetric": {"float32 D": 4.0, "sorted pairs": 6.0}}[consumer]
+             "smacof_nonmetric": {"float32 D": 4.0, "sorted pairs and group buffers": 20.0}}[consumer]
     cons_h: dict[str, float] = {}
     cons_d: dict[str, float] = {}
     if consumer != "none":
@@ -316,4 +338,114 @@ def plan_all_pairs(n: int, *, device, method: str = "fmm", dtype=np.float64, con
         reserve=float(reserve),
         host_per_n2=host_q,
         device_per_n2=dev_q,
+    )
+
+
+def plan_device_tiles(n: int, *, device, method: str = "fmm", consumer: str = "none", bytes_per_cell: int = 12,
+                      tile_rows: int | None = None, batch_rows: int | None = None,
+                      host_free: int | None = None, device_free: int | None = None, reserve: float = 0.1,
+                      scratch_budget: int = 2 * 2 ** 30) -> MemoryPlan:
+    """The memory plan of an all-pairs matrix kept on a Warp device as float32 row tiles.
+
+    The matrix (``4 n^2`` bytes, :class:`canonforms.kernels.tiles.DeviceDistances`)
+    is allocated first; the propagation then runs batches of source rows
+    whose scratch (``bytes_per_cell`` per (row, vertex) cell) must fit what
+    is left.  The consumers read the tiles in place -- classical scaling
+    squares entries on the fly, the Guttman pass streams them -- so their
+    phase adds only O(n) vectors to the matrix: the plan is ``4 n^2 +
+    bytes_per_cell * batch_rows * n`` bytes on the device (on the Warp CPU,
+    where the device is host memory, in the host column), O(n) on the host.
+
+    Parameters
+    ----------
+    n : int
+    device : str or Device
+        A Warp device (``"cpu"`` or ``"cuda[:i]"``).
+    method : {"fmm", "graph"}
+    consumer : {"none", "classical", "smacof", "smacof_nonmetric"}
+        Non-metric SMACOF adds its sorted pair list (at most ``40`` bytes a
+        pair on the device, ``24`` on the host while it is sorted).
+    bytes_per_cell : int
+        Propagation scratch per (row, vertex) cell
+        (:attr:`canonforms.kernels.geodesic.Propagator.bytes_per_cell`).
+    tile_rows : int, optional
+        Rows a tile (default :func:`canonforms.kernels.tiles.tile_layout`'s).
+    batch_rows : int, optional
+        Source rows a propagation batch; default the most that fit
+        ``scratch_budget`` and the memory left after the matrix, at most a tile.
+    host_free, device_free : int, optional
+        Free bytes to plan against (default: measured now).
+    reserve : float
+    scratch_budget : int
+        Most bytes of propagation scratch a batch takes by default.
+
+    Returns
+    -------
+    MemoryPlan
+        With ``tile_rows`` and ``batch_rows`` set (``batch_rows`` 0 when not
+        even one row fits); ``.check()`` raises :class:`MemoryPlanError`.
+    """
+    from ..kernels.device import resolve_device
+    from ..kernels.tiles import tile_layout
+
+    if not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    if consumer not in CONSUMERS:
+        raise ValueError(f"consumer must be one of {CONSUMERS}, got {consumer!r}")
+    if method not in ("fmm", "graph"):
+        raise ValueError(f"device tiles come from method 'fmm' or 'graph', got {method!r}")
+    if not 0.0 <= reserve < 1.0:
+        raise ValueError(f"reserve must be in [0, 1), got {reserve!r}")
+    dev = resolve_device(device)
+    if not dev.is_warp:
+        raise ValueError(f"device tiles need a Warp device ('cpu' or 'cuda'), got {dev.name!r}")
+    n = int(n)
+    starts = tile_layout(n, tile_rows)
+    trows = int(np.diff(starts).max())
+    hfree = int(available_host_bytes() if host_free is None else host_free)
+    gpu = not dev.is_cpu
+    dfree = (available_device_bytes(dev) if device_free is None else int(device_free)) if gpu else None
+    free = dfree if gpu and dfree is not None else hfree
+    matrix = 4.0 * n * n
+    per_row = float(bytes_per_cell) * n
+    if batch_rows is None:
+        room = (1.0 - reserve) * free - matrix
+        batch = int(min(trows, scratch_budget // per_row, max(0.0, room) // per_row))
+    else:
+        batch = max(1, min(int(batch_rows), trows))
+    scratch = per_row * max(batch, 1)
+    where = "device" if gpu else "host"
+    parts = {f"{where} float32 matrix tiles": matrix}
+    dev_b = matrix  # the device column (host memory on the Warp CPU)
+    host_b = 0.0
+    # the consumer phase: the tiles and, for non-metric SMACOF, the sorted pair list
+    # (m = n (n - 1) / 2 pairs: 4 m bytes of packed pairs and, one pair a group at worst, 36 m of
+    # per-group disparities and PAVA blocks on the device; 24 m on the host while they are sorted)
+    m = n * (n - 1) / 2.0
+    cons_d = 40.0 * m if consumer == "smacof_nonmetric" else 0.0
+    cons_h = 24.0 * m if consumer == "smacof_nonmetric" else 0.0
+    if cons_d > scratch:
+        parts[f"{where} sorted pairs and group buffers"] = cons_d
+    else:
+        parts[f"{where} propagation scratch"] = scratch
+    dev_b += max(scratch, cons_d)
+    if cons_h:
+        parts["host pair sort"] = cons_h
+        host_b += cons_h
+    job = f"all-pairs geodesics ({method}, device tiles)"
+    if consumer != "none":
+        job += {"classical": " + classical scaling", "smacof": " + SMACOF",
+                "smacof_nonmetric": " + non-metric SMACOF"}[consumer]
+    per_n2 = 4.0 + (20.0 if consumer == "smacof_nonmetric" else 0.0)
+    return MemoryPlan(
+        job=job, n=n, device=dev.name,
+        host_bytes=int(host_b) if gpu else int(host_b + dev_b),
+        device_bytes=int(dev_b) if gpu else 0,
+        host_free=hfree, device_free=dfree,
+        parts=parts,
+        reserve=float(reserve),
+        host_per_n2=(12.0 if consumer == "smacof_nonmetric" else 0.0) if gpu else per_n2 + (
+            12.0 if consumer == "smacof_nonmetric" else 0.0),
+        device_per_n2=per_n2 if gpu else 0.0,
+        tile_rows=trows, batch_rows=batch,
     )
