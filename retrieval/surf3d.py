@@ -18,8 +18,9 @@ Pipeline (the conventions of every step are in :mod:`canonforms.kernels.surf3d`)
 3. scale ``sigma = 1.2 L / 9`` voxels at the interpolated filter size ``L``;
    the ``max_keypoints`` strongest are kept;
 4. the descriptor: Haar-wavelet sums over ``3 x 3 x 3`` cells (162 values,
-   unit length).  No orientation is assigned: the framework pose-normalises
-   the shape first (:class:`~canonforms.retrieval.spatial_pyramid.SpatialPyramid3D`).
+   unit length), along the grid axes, or with ``orientation=True`` along each
+   keypoint's local frame (second moments of the surface mass about it,
+   :func:`canonforms.kernels.surf3d.keypoint_frames`).
 
 Backends: on Warp devices (``"cpu"``, ``"cuda[:i]"``) every step after the
 pose runs as Warp kernels (:mod:`canonforms.kernels.surf3d`; on CUDA the grid
@@ -44,8 +45,10 @@ __all__ = [
     "Surf3DFeatures",
     "integral_volume",
     "box_sums",
+    "box_sums_frac",
     "hessian_responses",
     "nms_refine",
+    "keypoint_frames",
     "haar_descriptors",
     "detect",
     "describe",
@@ -84,6 +87,13 @@ class Surf3DParams:
         Descriptor cell side in units of ``sigma``.
     samples : int
         Haar samples a cell along each axis.
+    orientation : bool
+        Describe each keypoint in its local frame
+        (:func:`canonforms.kernels.surf3d.keypoint_frames`: second moments of
+        the surface mass about it, signed by third moments) instead of the
+        grid axes: descriptors invariant to rotations of the shape, at the
+        price of the frame's instability where the local mass is nearly
+        isotropic.
     """
 
     resolution: int = 256
@@ -94,6 +104,7 @@ class Surf3DParams:
     density: float = 2.0
     cell: float = 4.0
     samples: int = 3
+    orientation: bool = False
 
     def __post_init__(self):
         if not isinstance(self.resolution, (int, np.integer)) or not 16 <= self.resolution <= 1024:
@@ -111,6 +122,8 @@ class Surf3DParams:
             raise ValueError(f"max_keypoints must be >= 1, got {self.max_keypoints!r}")
         if not self.cell > 0 or self.samples < 1:
             raise ValueError(f"cell must be > 0 and samples >= 1, got {self.cell!r}, {self.samples!r}")
+        if not isinstance(self.orientation, (bool, np.bool_)):
+            raise ValueError(f"orientation must be True or False, got {self.orientation!r}")
 
 
 @dataclass
@@ -173,6 +186,36 @@ def box_sums(I, lo, hi) -> np.ndarray:
 
     def at(x, y, z):
         return flat[(x * n1 + y) * n1 + z]
+
+    x0, y0, z0 = lo[..., 0], lo[..., 1], lo[..., 2]
+    x1, y1, z1 = hi[..., 0], hi[..., 1], hi[..., 2]
+    return (at(x1, y1, z1) - at(x0, y1, z1) - at(x1, y0, z1) - at(x1, y1, z0)
+            + at(x0, y0, z1) + at(x0, y1, z0) + at(x1, y0, z0) - at(x0, y0, z0))
+
+
+def box_sums_frac(I, lo, hi) -> np.ndarray:
+    """Masses of the piecewise-constant density in boxes ``[lo, hi)`` of fractional corner coordinates.
+
+    ``I`` is trilinear inside each voxel, so trilinear interpolation of ``I`` at
+    the 8 corners (clamped to ``[0, N]``) is exact.  Voxel ``c`` spans
+    ``[c, c + 1)`` in these coordinates.
+    """
+    I = np.asarray(I)
+    n1 = I.shape[0]
+    flat = I.ravel()
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+
+    def at(x, y, z):
+        c = [np.clip(v, 0.0, n1 - 1.0) for v in (x, y, z)]
+        i0 = [np.minimum(np.floor(v).astype(np.int64), n1 - 2) for v in c]
+        f = [v - i for v, i in zip(c, i0)]
+        out = 0.0
+        for dx in (0, 1):
+            for dy in (0, 1):
+                for dz in (0, 1):
+                    w = ((f[0] if dx else 1 - f[0]) * (f[1] if dy else 1 - f[1]) * (f[2] if dz else 1 - f[2]))
+                    out = out + w * flat[((i0[0] + dx) * n1 + i0[1] + dy) * n1 + i0[2] + dz]
+        return out
 
     x0, y0, z0 = lo[..., 0], lo[..., 1], lo[..., 2]
     x1, y1, z1 = hi[..., 0], hi[..., 1], hi[..., 2]
@@ -290,29 +333,66 @@ def nms_refine(R, *, threshold: float):
     return P[order], resp[order]
 
 
-def haar_descriptors(I, keypoints, *, cell: float, samples: int) -> np.ndarray:
-    """Numpy twin of :func:`canonforms.kernels.surf3d.haar_descriptors` (raw, ``(k, 162) float32``)."""
+def _window_offsets(radius: int) -> np.ndarray:
+    o = np.arange(-radius, radius + 1)
+    U = np.stack(np.meshgrid(o, o, o, indexing="ij"), -1).reshape(-1, 3)
+    return U[(U**2).sum(1) <= radius * radius]
+
+
+def keypoint_frames(I, keypoints, *, radius: int = 6, window: float = 2.0, sign_tol: float = 1e-9) -> np.ndarray:
+    """Numpy twin of :func:`canonforms.kernels.surf3d.keypoint_frames`: ``(k, 3, 3)`` local axes (columns).
+
+    ``radius``, ``window`` and ``sign_tol`` are the kernel module's
+    ``ORIENTATION_RADIUS``, ``ORIENTATION_WINDOW`` and ``FRAME_SIGN_TOL``.
+    """
+    I = np.asarray(I, np.float64)
+    K = np.asarray(keypoints, np.float64).reshape(-1, 4)
+    if K.shape[0] == 0:
+        return np.zeros((0, 3, 3))
+    pc, sigma = K[:, None, :3] + 0.5, K[:, 3, None, None]  # corner coordinates
+    d = np.broadcast_to(_window_offsets(radius)[None].astype(np.float64), (K.shape[0],) + _window_offsets(radius).shape)
+    q = pc + sigma * d  # (k, w, 3)
+    m = box_sums_frac(I, q - sigma, q + sigma)  # (k, w)
+    gm = np.exp(-(d**2).sum(-1) / (2.0 * window**2)) * m
+    M1 = np.einsum("kw,kwa->ka", gm, d)
+    M2 = np.einsum("kw,kwa,kwb->kab", gm, d, d)
+    _, vec = np.linalg.eigh(M2)  # ascending eigenvalues
+    E = [vec[:, :, 2], vec[:, :, 1]]
+    tn = (np.abs(gm) * np.linalg.norm(d, axis=-1) ** 3).sum(1)
+    for a in range(2):
+        t3 = (gm * np.einsum("kwa,ka->kw", d, E[a]) ** 3).sum(1)
+        s = np.where(np.abs(t3) <= sign_tol * tn, (M1 * E[a]).sum(1), t3)
+        E[a] = np.where((s < 0)[:, None], -E[a], E[a])
+    return np.stack([E[0], E[1], np.cross(E[0], E[1])], -1)
+
+
+def haar_descriptors(I, keypoints, *, cell: float, samples: int, frames=None) -> np.ndarray:
+    """Numpy twin of :func:`canonforms.kernels.surf3d.haar_descriptors` (raw, ``(k, 162) float32``).
+
+    ``frames (k, 3, 3)``: local axes (columns) the cube and the Haar responses are expressed in.
+    """
     I = np.asarray(I, np.float64)
     K = np.asarray(keypoints, np.float64).reshape(-1, 4)
     if K.shape[0] == 0:
         return np.zeros((0, 162), np.float32)
+    Rf = np.broadcast_to(np.eye(3), (K.shape[0], 3, 3)) if frames is None else np.asarray(frames, np.float64)
     sigma = K[:, 3]
     t = (np.arange(samples) + 0.5) / samples
     o1 = (np.arange(3)[:, None] - 1.5 + t[None]).ravel()  # (3 * samples,), cell-major
     O = np.stack(np.meshgrid(o1, o1, o1, indexing="ij"), -1)  # (3s, 3s, 3s, 3)
-    off = O[None] * (cell * sigma)[:, None, None, None, None]  # (k, 3s, 3s, 3s, 3)
-    q = np.rint(K[:, None, None, None, :3] + off).astype(np.int64)
-    hs = np.maximum(1, np.rint(sigma)).astype(np.int64)[:, None, None, None, None]
+    off = O[None] * (cell * sigma)[:, None, None, None, None]  # (k, 3s, 3s, 3s, 3), frame coordinates
+    q = K[:, None, None, None, :3] + 0.5 + np.einsum("kab,kxyzb->kxyza", Rf, off)  # corner coordinates
+    hs = sigma[:, None, None, None, None]
     gs = 3.0 * cell * sigma * 0.25
     g = np.exp(-(off**2).sum(-1) / (2 * gs[:, None, None, None] ** 2)) / (8.0 * hs[..., 0] ** 3)
     lo, hi = q - hs, q + hs
-    full = box_sums(I, lo, hi)
+    full = box_sums_frac(I, lo, hi)
     d = []
     for a in range(3):
         h2 = hi.copy()
         h2[..., a] = q[..., a]
-        d.append((full - 2.0 * box_sums(I, lo, h2)) * g)
-    D = np.stack(d, -1)  # (k, 3s, 3s, 3s, 3)
+        d.append((full - 2.0 * box_sums_frac(I, lo, h2)) * g)
+    D = np.einsum("kba,kxyzb->kxyza", Rf, np.stack(d, -1))  # R^T d: (k, 3s, 3s, 3s, 3)
     k, s = K.shape[0], samples
     D = D.reshape(k, 3, s, 3, s, 3, s, 3).transpose(0, 1, 3, 5, 2, 4, 6, 7).reshape(k, 27, s**3, 3)
     out = np.concatenate([D.sum(2), np.abs(D).sum(2)], -1)  # (k, 27, 6)
@@ -392,10 +472,15 @@ def describe(I, res: int, keypoints, params: Surf3DParams, *, device=None, host:
 
     dev = resolve_device(device)
     if dev.is_warp and not host:
-        D = K.haar_descriptors(I, res, keypoints, cell=params.cell, samples=params.samples, device=dev)
+        R = K.keypoint_frames(I, res, keypoints, device=dev, as_warp=True) if params.orientation else None
+        D = K.haar_descriptors(I, res, keypoints, cell=params.cell, samples=params.samples, frames=R, device=dev)
     else:
         Ih = I.numpy().reshape((res + 1,) * 3) if hasattr(I, "numpy") else np.asarray(I, np.float64)
-        D = haar_descriptors(Ih, keypoints, cell=params.cell, samples=params.samples)
+        R = None
+        if params.orientation:
+            R = keypoint_frames(Ih, keypoints, radius=K.ORIENTATION_RADIUS, window=K.ORIENTATION_WINDOW,
+                                sign_tol=float(K.FRAME_SIGN_TOL))
+        D = haar_descriptors(Ih, keypoints, cell=params.cell, samples=params.samples, frames=R)
     return _normalise_rows(D)
 
 

@@ -185,3 +185,84 @@ def test_params_and_kernel_bad_input():
         K.haar_descriptors(np.zeros((9, 9, 9)), 8, np.zeros((2, 3)), cell=4.0, samples=3, device="cpu")
     with pytest.raises(ValueError, match="cube"):
         K.integral_volume(np.zeros((4, 5, 4)), device="cpu")
+
+
+def test_fractional_box_sums_are_exact_masses(rng):
+    # boxes with half-voxel corners: the mass of the piecewise-constant density, computed directly on
+    # the grid upsampled twice (each voxel split into 8 of an eighth of its mass); integer corners
+    # give box_sums
+    A = rng.random((9, 9, 9))
+    I = S.integral_volume(A)
+    U = np.repeat(np.repeat(np.repeat(A, 2, 0), 2, 1), 2, 2) / 8.0
+    lo = rng.integers(-2, 18, (100, 3))
+    hi = lo + rng.integers(0, 9, (100, 3))
+    want = [U[a[0]:b[0], a[1]:b[1], a[2]:b[2]].sum() for a, b in zip(np.clip(lo, 0, 18), np.clip(hi, 0, 18))]
+    np.testing.assert_allclose(S.box_sums_frac(I, lo / 2.0, hi / 2.0), want, rtol=1e-12, atol=1e-12)
+    lo_i = rng.integers(-2, 10, (50, 3))
+    hi_i = lo_i + rng.integers(0, 6, (50, 3))
+    np.testing.assert_allclose(S.box_sums_frac(I, lo_i, hi_i), S.box_sums(I, lo_i, hi_i), rtol=1e-12, atol=1e-12)
+
+
+def test_frame_and_oriented_descriptor_kernels_equal_numpy(device, rng):
+    _warp_only(device)
+    from scipy.spatial.transform import Rotation
+
+    A = rng.random((32, 32, 32)) ** 3
+    I = S.integral_volume(A)
+    kp = np.column_stack([rng.uniform(4, 28, (7, 3)), rng.uniform(1.2, 3.5, 7)])
+    Rn = S.keypoint_frames(I, kp, radius=K.ORIENTATION_RADIUS, window=K.ORIENTATION_WINDOW)
+    Rk = K.keypoint_frames(I, 32, kp, device=device)
+    np.testing.assert_allclose(Rk, Rn, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.det(Rn), 1.0, atol=1e-12)  # proper rotations
+    np.testing.assert_allclose(Rn.transpose(0, 2, 1) @ Rn, np.broadcast_to(np.eye(3), Rn.shape), atol=1e-12)
+    frames = Rotation.random(7, random_state=1).as_matrix()
+    Dn = S.haar_descriptors(I, kp, cell=4.0, samples=3, frames=frames)
+    Dk = K.haar_descriptors(I, 32, kp, cell=4.0, samples=3, frames=frames, device=device)
+    np.testing.assert_allclose(Dk, Dn, rtol=1e-5, atol=1e-6 * np.abs(Dn).max())
+
+
+#: an asymmetric density of three anisotropic Gaussians (offset, axes' standard deviations in voxels)
+_BLOBS = ((np.array([0.0, 0.0, 0.0]), np.diag([4.5, 2.7, 1.5])),
+          (np.array([6.0, 2.2, 0.0]), np.diag([2.2, 2.2, 1.8])),
+          (np.array([-1.5, 5.2, 3.0]), np.diag([1.8, 1.5, 1.5])))
+
+
+def _blobs(n, Q):
+    """The density rotated by ``Q`` about the grid centre, sampled at the voxel centres."""
+    o = np.arange(n) - (n - 1) / 2
+    Y = np.stack(np.meshgrid(o, o, o, indexing="ij"), -1) @ Q  # Q^T x
+    out = 0.0
+    for mu, C in _BLOBS:
+        d = Y - mu
+        out = out + np.exp(-0.5 * np.einsum("...a,ab,...b->...", d, np.linalg.inv(C @ C), d))
+    return out
+
+
+def test_descriptors_rotation_invariant_with_orientation(device):
+    # arbitrary rotations of a density about a keypoint: with orientation on the frame turns with the
+    # density (to 0.05) and the unit descriptor moves by < 0.12 (box wavelets and the grid are not
+    # rotation-equivariant); with it off the descriptor moves by > 0.3 (the test can fail)
+    from scipy.spatial.transform import Rotation
+
+    n = 64
+    kp = np.array([[(n - 1) / 2] * 3 + [3.0]])
+    dev = resolve_device(device)
+    on = S.Surf3DParams(resolution=n, octaves=1, base_step=1, orientation=True)
+    off = S.Surf3DParams(resolution=n, octaves=1, base_step=1, orientation=False)
+
+    def run(G, params):
+        I = K.integral_volume(G, device=device)[0] if dev.is_warp else S.integral_volume(G)
+        R = (K.keypoint_frames(I, n, kp, device=device) if dev.is_warp
+             else S.keypoint_frames(I, kp, radius=K.ORIENTATION_RADIUS, window=K.ORIENTATION_WINDOW))
+        return R[0], S.describe(I, n, kp, params, device=device)[0]
+
+    R0, D0 = run(_blobs(n, np.eye(3)), on)
+    _, E0 = run(_blobs(n, np.eye(3)), off)
+    for seed in range(3):
+        Q = Rotation.random(random_state=seed).as_matrix()
+        G = _blobs(n, Q)
+        R1, D1 = run(G, on)
+        _, E1 = run(G, off)
+        assert np.abs(R1 - Q @ R0).max() < 0.05, (seed, R1, Q @ R0)
+        assert np.linalg.norm(D1 - D0) < 0.12, (seed, np.linalg.norm(D1 - D0))
+        assert np.linalg.norm(E1 - E0) > 0.3, (seed, np.linalg.norm(E1 - E0))
