@@ -43,7 +43,9 @@ its PCA frame).
 
 from __future__ import annotations
 
+import logging
 import time
+import warnings
 from typing import Sequence
 
 import numpy as np
@@ -78,6 +80,10 @@ class SpatialPyramid3D:
         Detector and descriptor settings (default: 256^3 grid, three octaves).
     resolution, base_step : int, optional
         Shortcuts overriding ``params.resolution`` and ``params.base_step``.
+    orientation : bool, optional
+        Shortcut overriding ``params.orientation``: describe each keypoint in
+        its local frame (rotation-invariant descriptors) instead of the axes
+        of the pose frame.
     pose : {"pca", "none"}
         Frame the shape is voxelised in (``"none"``: only normalised).
     max_pool : int
@@ -97,7 +103,13 @@ class SpatialPyramid3D:
 
     Attributes
     ----------
-    vocabularies_ : list of (n_words, 162) float32
+    n_words_ : int
+        Words of the fitted vocabularies: ``n_words``, or the number of
+        distinct descriptors of the fitted shapes where that is smaller (a
+        ``RuntimeWarning``, also logged: surfaces give few keypoints at coarse
+        grids, and a set of smooth canonical forms may pool fewer descriptors
+        than ``n_words``; the framework then still ranks every shape).
+    vocabularies_ : list of (n_words_, 162) float32
     features_ : list of Surf3DFeatures
         Of the meshes of the last :meth:`transform` / :meth:`fit`.
     distance_matrices_ : (n_codebooks, N, N) float64
@@ -117,6 +129,7 @@ class SpatialPyramid3D:
         params: Surf3DParams | None = None,
         resolution: int | None = None,
         base_step: int | None = None,
+        orientation: bool | None = None,
         pose: str = "pca",
         max_pool: int = 50_000,
         kmeans_iter: int = 20,
@@ -141,6 +154,8 @@ class SpatialPyramid3D:
 
         params = params or Surf3DParams()
         over = {k: int(v) for k, v in (("resolution", resolution), ("base_step", base_step)) if v is not None}
+        if orientation is not None:
+            over["orientation"] = orientation
         self.params = dataclasses.replace(params, **over) if over else params
         self.pose = pose
         self.max_pool = int(max_pool)
@@ -155,8 +170,8 @@ class SpatialPyramid3D:
 
     @property
     def n_bins(self) -> int:
-        """Bins of one pyramid: ``n_words * sum_l 8^l``."""
-        return self.n_words * sum(8**l for l in range(self.levels + 1))
+        """Bins of one pyramid: ``n_words_ * sum_l 8^l`` (``n_words`` before fitting)."""
+        return getattr(self, "n_words_", self.n_words) * sum(8**l for l in range(self.levels + 1))
 
     # ------------------------------------------------------------------ features
     def _features(self, meshes: list[Mesh]) -> list[Surf3DFeatures]:
@@ -191,21 +206,25 @@ class SpatialPyramid3D:
         if not pool:
             raise ValueError("no 3D SURF keypoints were found in any fitted shape")
         X = order_free_rows(np.concatenate(pool))
-        if X.shape[0] < self.n_words:
-            raise ValueError(f"cannot build {self.n_words} words from {X.shape[0]} descriptors;"
-                             " lower n_words or add shapes")
+        n_distinct = np.unique(X, axis=0).shape[0]
+        self.n_words_ = min(self.n_words, n_distinct)
+        if self.n_words_ < self.n_words:
+            msg = (f"SpatialPyramid3D: {n_distinct} distinct 3D SURF descriptors in the fitted shapes, fewer"
+                   f" than n_words={self.n_words}: the vocabulary has {self.n_words_} words")
+            warnings.warn(msg, RuntimeWarning, stacklevel=3)
+            logging.getLogger(__name__).warning(msg)
         if X.shape[0] > self.max_pool:
             # evenly spaced rows of the canonical order: an order-free subsample
             X = X[np.linspace(0, X.shape[0] - 1, self.max_pool).astype(np.int64)]
         self.vocabularies_ = []
         for c in range(self.n_codebooks):
             rng = np.random.default_rng(self.random_state + c)
-            centres, _ = kmeans2(X.astype(np.float64), self.n_words, iter=self.kmeans_iter, minit="++", seed=rng)
+            centres, _ = kmeans2(X.astype(np.float64), self.n_words_, iter=self.kmeans_iter, minit="++", seed=rng)
             self.vocabularies_.append(centres.astype(np.float32))
 
     def _pyramids(self, feats, vocab) -> tuple:
         """CSR pyramids ``(indptr, bins, counts)`` and the per-entry level weights."""
-        K, L = self.n_words, self.levels
+        K, L = vocab.shape[0], self.levels
         w = pyramid_weights(L)
         offsets = np.cumsum([0] + [K * 8**l for l in range(L + 1)])
         wn = (vocab.astype(np.float64) ** 2).sum(1)

@@ -85,6 +85,11 @@ def fitted(shapes):
     return sp, D
 
 
+@pytest.fixture(scope="module")
+def fitted_oriented(shapes):
+    return SpatialPyramid3D(orientation=True, **KW).distance_matrix(shapes)
+
+
 def test_self_similarity_is_maximal(fitted):
     sp, D = fitted
     assert D.shape == (6, 6)
@@ -98,8 +103,9 @@ def test_self_similarity_is_maximal(fitted):
     assert all(k > 5 for k in sp.timings_["keypoints"]), sp.timings_["keypoints"]
 
 
-def test_rotated_scaled_copy_is_nearest_neighbour(fitted):
-    _, D = fitted
+@pytest.mark.parametrize("oriented", [False, True])
+def test_rotated_scaled_copy_is_nearest_neighbour(fitted, fitted_oriented, oriented):
+    D = fitted_oriented if oriented else fitted[1]
     d = D[5].copy()
     d[5] = np.inf
     assert int(np.argmin(d)) == 1, d
@@ -157,5 +163,16 @@ def test_bad_input(shapes):
         sp.fit([])
     with pytest.raises(ValueError, match="no vocabulary"):
         sp.transform(shapes[:1])
-    with pytest.raises(ValueError, match="cannot build"):
-        SpatialPyramid3D(**{**KW, "n_words": 100000}).fit(shapes[:1])
+
+
+
+def test_few_descriptors_cap_the_vocabulary(shapes):
+    # fewer pooled descriptors than n_words: a warning, a vocabulary of one word a distinct
+    # descriptor, and a working ranking (no failure for lack of keypoints)
+    sp = SpatialPyramid3D(**{**KW, "n_words": 100000})
+    with pytest.warns(RuntimeWarning, match="fewer than n_words=100000"):
+        D = sp.distance_matrix(shapes[:2])
+    n_desc = sum(f.descriptors.shape[0] for f in sp.features_)
+    assert 0 < sp.n_words_ <= n_desc and sp.vocabularies_[0].shape == (sp.n_words_, 162)
+    assert sp.n_bins == sp.n_words_ * (1 + 8 + 64)
+    assert D.shape == (2, 2) and D[0, 1] > 0 and np.all(np.diag(D) == 0)

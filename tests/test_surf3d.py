@@ -240,7 +240,7 @@ def _blobs(n, Q):
 
 def test_descriptors_rotation_invariant_with_orientation(device):
     # arbitrary rotations of a density about a keypoint: with orientation on the frame turns with the
-    # density (to 0.05) and the unit descriptor moves by < 0.12 (box wavelets and the grid are not
+    # density (to 0.05; measured <= 0.007) and the unit descriptor moves by < 0.08 (measured 0.02-0.05; box wavelets and the grid are not
     # rotation-equivariant); with it off the descriptor moves by > 0.3 (the test can fail)
     from scipy.spatial.transform import Rotation
 
@@ -264,5 +264,5 @@ def test_descriptors_rotation_invariant_with_orientation(device):
         R1, D1 = run(G, on)
         _, E1 = run(G, off)
         assert np.abs(R1 - Q @ R0).max() < 0.05, (seed, R1, Q @ R0)
-        assert np.linalg.norm(D1 - D0) < 0.12, (seed, np.linalg.norm(D1 - D0))
+        assert np.linalg.norm(D1 - D0) < 0.08, (seed, np.linalg.norm(D1 - D0))
         assert np.linalg.norm(E1 - E0) > 0.3, (seed, np.linalg.norm(E1 - E0))
