@@ -249,27 +249,13 @@ def _prefix_lines(I: wp.array(dtype=wp.float64), n1: int, stride: int):
         I[idx] = s
 
 
-@wp.kernel
-def _hessian_kernel(
-    I: wp.array(dtype=wp.float64),
-    n1: int,
-    n: int,
-    step: int,
-    sizes: wp.array(dtype=int),
-    w2: wp.float64,
-    w3: wp.float64,
-    R: wp.array(dtype=wp.float32),
-):
-    s, i, j, k = wp.tid()
-    half = step / 2
-    c = wp.vec3i(i * step + half, j * step + half, k * step + half)
-    L = sizes[s]
+@wp.func
+def _det_response(I: wp.array(dtype=wp.float64), n1: int, c: wp.vec3i, L: int, w2: wp.float64, w3: wp.float64):
     # every box of this filter lies in the cube of side L about c: no area there, no response
     r = (L - 1) / 2
     if _box(I, n1, wp.vec3i(c[0] - r, c[1] - r, c[2] - r),
             wp.vec3i(c[0] + r + 1, c[1] + r + 1, c[2] + r + 1)) <= wp.float64(SUPPORT_TOL):
-        R[((s * n + i) * n + j) * n + k] = wp.float32(0.0)
-        return
+        return wp.float32(0.0)
     norm = wp.float64(1.0) / (wp.float64(L) * wp.float64(L) * wp.float64(L))
     dxx = _d2(I, n1, c, L, 0) * norm
     dyy = _d2(I, n1, c, L, 1) * norm
@@ -279,7 +265,37 @@ def _hessian_kernel(
     dyz = _dmix(I, n1, c, L, 1, 2) * norm
     det = (dxx * dyy * dzz + wp.float64(2.0) * w3 * dxy * dxz * dyz
            - w2 * (dxx * dyz * dyz + dyy * dxz * dxz + dzz * dxy * dxy))
-    R[((s * n + i) * n + j) * n + k] = wp.float32(wp.abs(det))
+    return wp.float32(wp.abs(det))
+
+
+@wp.kernel
+def _hessian_kernel(
+    I: wp.array(dtype=wp.float64),
+    n1: int,
+    n: int,
+    step: int,
+    sizes: wp.array(dtype=int),
+    n_sizes: int,
+    rmax: int,
+    chunk: int,
+    w2: wp.float64,
+    w3: wp.float64,
+    R: wp.array(dtype=wp.float32),
+):
+    # thread (i, j, kc): lattice points k in [kc * chunk, kc * chunk + chunk) of line (i, j), every size
+    i, j, kc = wp.tid()
+    half = step / 2
+    k_end = wp.min(n, kc * chunk + chunk)
+    for k in range(kc * chunk, k_end):
+        c = wp.vec3i(i * step + half, j * step + half, k * step + half)
+        # the cube of the largest filter holds every box of every size: empty, every response is 0
+        empty = _box(I, n1, wp.vec3i(c[0] - rmax, c[1] - rmax, c[2] - rmax),
+                     wp.vec3i(c[0] + rmax + 1, c[1] + rmax + 1, c[2] + rmax + 1)) <= wp.float64(SUPPORT_TOL)
+        for s in range(n_sizes):
+            v = wp.float32(0.0)
+            if not empty:
+                v = _det_response(I, n1, c, sizes[s], w2, w3)
+            R[((s * n + i) * n + j) * n + k] = v
 
 
 @wp.kernel
@@ -619,9 +635,13 @@ def hessian_responses(I, res: int, *, sizes, step: int, device=None, w2: float =
         I = wp.array(np.ascontiguousarray(np.asarray(I, np.float64).ravel()), dtype=wp.float64, device=name)
     if I.shape[0] != n1**3:
         raise ValueError(f"I has {I.shape[0]} entries, expected (N+1)^3 = {n1 ** 3}")
+    # a Warp CPU thread costs more than the test of an empty lattice point: a whole line of the
+    # lattice a thread there, one point a thread on a GPU
+    chunk = n if dev.is_cpu else 1
     R = wp.empty(S.size * n**3, dtype=wp.float32, device=name)
-    wp.launch(_hessian_kernel, dim=(S.size, n, n, n),
-              inputs=[I, n1, n, step, wp.array(S, dtype=int, device=name), wp.float64(w2), wp.float64(w3), R],
+    wp.launch(_hessian_kernel, dim=(n, n, (n + chunk - 1) // chunk),
+              inputs=[I, n1, n, step, wp.array(S, dtype=int, device=name), int(S.size), int((S.max() - 1) // 2),
+                      chunk, wp.float64(w2), wp.float64(w3), R],
               device=name)
     if as_numpy:
         return R.numpy().reshape(S.size, n, n, n)

@@ -44,6 +44,7 @@ __all__ = [
     "Surf3DParams",
     "Surf3DFeatures",
     "integral_volume",
+    "integral_volume_cropped",
     "box_sums",
     "box_sums_frac",
     "hessian_responses",
@@ -163,6 +164,36 @@ def integral_volume(A) -> np.ndarray:
     for axis in range(3):  # in place: no (N+1)^3 temporaries
         np.cumsum(I, axis=axis, out=I)
     return I
+
+
+def integral_volume_cropped(A, scale: float = 1.0) -> np.ndarray:
+    """:func:`integral_volume` of ``scale * A``, summed over the bounding box of the nonzero voxels only.
+
+    Outside the box the density is zero, so ``I`` is zero before it and
+    constant beyond it along each axis: the box's integral volume, written in
+    place and replicated beyond the box, is the full one, bit for bit (the same
+    sums in the same order: ``np.cumsum`` runs along each line and the skipped
+    terms are exact zeros).
+    """
+    A = np.asarray(A)
+    if A.ndim != 3:
+        raise ValueError(f"A must be 3-D, got shape {A.shape}")
+    mask = A != 0
+    nz = [np.flatnonzero(mask.any(axis=tuple(b for b in range(3) if b != a))) for a in range(3)]
+    out = np.zeros(tuple(s + 1 for s in A.shape), np.float64)
+    if nz[0].size == 0:
+        return out
+    (a0, a1, a2), (b0, b1, b2) = ([int(v[0]) for v in nz], [int(v[-1]) + 1 for v in nz])
+    C = out[a0:b0 + 1, a1:b1 + 1, a2:b2 + 1]  # a view: the box's integral volume in place
+    C[1:, 1:, 1:] = A[a0:b0, a1:b1, a2:b2]
+    C *= scale
+    for axis in range(3):
+        np.cumsum(C, axis=axis, out=C)
+    # constant beyond the box along each axis (zero before it: out is zero there)
+    out[a0:b0 + 1, a1:b1 + 1, b2 + 1:] = out[a0:b0 + 1, a1:b1 + 1, b2:b2 + 1]
+    out[a0:b0 + 1, b1 + 1:] = out[a0:b0 + 1, b1:b1 + 1]
+    out[b0 + 1:] = out[b0:b0 + 1]
+    return out
 
 
 def box_sums(I, lo, hi) -> np.ndarray:
@@ -520,15 +551,11 @@ def surf3d_features(V, F, *, params: Surf3DParams = Surf3DParams(), device=None,
         grid, Q = voxelize_area_warp(V, F, resolution=res, density=params.density, device=dev)
         t1 = time.perf_counter()
         if dev.is_cpu:
-            # numpy's cumsum beats Warp's one-thread CPU launch; the CPU array is shared, not copied
+            # numpy's cumsum beats Warp's one-thread CPU launch; the Warp array aliases Ih (and keeps it alive)
             import warp as wp
 
-            Ih = np.zeros((res + 1,) * 3, np.float64)
-            Ih[1:, 1:, 1:] = grid.numpy().reshape(res, res, res)
-            Ih *= 1.0 / (Q * h * h)
-            for axis in range(3):
-                np.cumsum(Ih, axis=axis, out=Ih)
-            I = wp.array(Ih.ravel(), dtype=wp.float64, device="cpu")
+            Ih = integral_volume_cropped(grid.numpy().reshape(res, res, res), 1.0 / (Q * h * h))
+            I = wp.array(Ih.ravel(), dtype=wp.float64, device="cpu", copy=False)
         else:
             I, _ = K.integral_volume(grid, device=dev, scale=1.0 / (Q * h * h))
     else:

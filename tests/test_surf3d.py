@@ -266,3 +266,13 @@ def test_descriptors_rotation_invariant_with_orientation(device):
         assert np.abs(R1 - Q @ R0).max() < 0.05, (seed, R1, Q @ R0)
         assert np.linalg.norm(D1 - D0) < 0.08, (seed, np.linalg.norm(D1 - D0))
         assert np.linalg.norm(E1 - E0) > 0.3, (seed, np.linalg.norm(E1 - E0))
+
+
+def test_cropped_integral_volume_equals_full(rng):
+    A = np.zeros((20, 20, 20))
+    A[3:11, 7:19, 5:6] = rng.random((8, 12, 1))
+    np.testing.assert_array_equal(S.integral_volume_cropped(A, 0.5), S.integral_volume(0.5 * A))
+    np.testing.assert_array_equal(S.integral_volume_cropped(np.zeros((4, 4, 4))), np.zeros((5, 5, 5)))
+    B = np.zeros((12, 12, 12))
+    B[0, 0, 0] = B[11, 11, 11] = 1.0  # a box touching both ends of the grid
+    np.testing.assert_array_equal(S.integral_volume_cropped(B), S.integral_volume(B))
