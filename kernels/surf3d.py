@@ -597,7 +597,7 @@ def integral_volume(A, *, device=None, scale: float = 1.0):
 
 
 def hessian_responses(I, res: int, *, sizes, step: int, device=None, w2: float = HESSIAN_W2,
-                      w3: float = HESSIAN_W3, as_numpy: bool = True):
+                      w3: float = HESSIAN_W3, as_numpy: bool = True, points_per_thread: int | None = None):
     """Box-filter Hessian saliency ``|det|`` on the sample lattice of one octave.
 
     Parameters
@@ -614,6 +614,11 @@ def hessian_responses(I, res: int, *, sizes, step: int, device=None, w2: float =
         ``"cpu"``, ``"cuda[:i]"`` or ``"opencl[:i]"`` (the OpenCL twin).
     as_numpy : bool
         Return a host array; otherwise a Warp array on the device (Warp only).
+    points_per_thread : int, optional
+        Lattice points along ``k`` a Warp thread evaluates (every size each);
+        default: a whole lattice line on the CPU (a Warp CPU thread costs more
+        than the test of an empty point), one point on a GPU.  The responses
+        do not depend on it.
 
     Returns
     -------
@@ -637,7 +642,9 @@ def hessian_responses(I, res: int, *, sizes, step: int, device=None, w2: float =
         raise ValueError(f"I has {I.shape[0]} entries, expected (N+1)^3 = {n1 ** 3}")
     # a Warp CPU thread costs more than the test of an empty lattice point: a whole line of the
     # lattice a thread there, one point a thread on a GPU
-    chunk = n if dev.is_cpu else 1
+    chunk = int(points_per_thread) if points_per_thread is not None else (n if dev.is_cpu else 1)
+    if chunk < 1:
+        raise ValueError(f"points_per_thread must be >= 1, got {points_per_thread!r}")
     R = wp.empty(S.size * n**3, dtype=wp.float32, device=name)
     wp.launch(_hessian_kernel, dim=(n, n, (n + chunk - 1) // chunk),
               inputs=[I, n1, n, step, wp.array(S, dtype=int, device=name), int(S.size), int((S.max() - 1) // 2),

@@ -90,6 +90,10 @@ def test_responses_equal_direct_correlation(device, step, rng):
     np.testing.assert_allclose(ref, want, rtol=2e-5, atol=1e-9 * want.max())
     got = K.hessian_responses(I, 30, sizes=sizes, step=step, device=device)
     np.testing.assert_allclose(got, ref, rtol=2e-5, atol=1e-9 * want.max())
+    if resolve_device(device).is_warp:  # the CPU's and the GPU's thread layouts, and a ragged one
+        for ppt in (1, 4):
+            np.testing.assert_array_equal(
+                K.hessian_responses(I, 30, sizes=sizes, step=step, device=device, points_per_thread=ppt), got)
 
 
 def _blob(n, centre, s0):
