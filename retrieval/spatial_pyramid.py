@@ -37,8 +37,15 @@ in ``distance_matrices_`` so that tables can report the mean and spread.
 Deviations: Redondo-Cabrera et al. do not state the vocabulary size and
 pyramid depth used for the canonical-forms benchmark (parameters here);
 Knopp et al.'s features were computed on a volumetric voxelisation, here on
-the surface-area grid of the issue; no keypoint orientation (the shape is in
-its PCA frame).
+the surface-area grid of the issue; keypoint orientation (``orientation=``) is
+a local mass-moment frame rather than Knopp et al.'s dominant Haar direction
+(:func:`canonforms.kernels.surf3d.keypoint_frames` says why), and is optional
+since the shape is already in its PCA frame.
+
+Few keypoints: where the fitted shapes pool fewer distinct descriptors than
+``n_words`` (coarse grids, smooth canonical forms), the vocabulary gets one
+word a distinct descriptor (``n_words_``, a ``RuntimeWarning``) rather than
+failing; a shape without keypoints is at distance 1 from the others.
 """
 
 from __future__ import annotations
