@@ -150,15 +150,16 @@ def main(argv=None) -> int:
           f" [{np.min(tot):.3f}, {np.max(tot):.3f}] (process CPU {np.median(cpu_s):.3f} s),"
           f" {f.points.shape[0]} keypoints;"
           f" stages {res['descriptor']['stages_median_s']}", flush=True)
-    # the same with keypoint orientation (local frames, descriptors in them)
+    # the same with the other orientation setting (default on: local frames, descriptors in them)
     import dataclasses
 
-    po = dataclasses.replace(params, orientation=True)
-    surf3d_features(V, m.F, params=po, device=dev)  # warm-up: the frame kernel's compile
+    po = dataclasses.replace(params, orientation=not params.orientation)
+    surf3d_features(V, m.F, params=po, device=dev)  # warm-up
     st_o = [surf3d_features(V, m.F, params=po, device=dev).timings for _ in range(repeats)]
-    res["descriptor_oriented"] = {k: float(np.median([s[k] for s in st_o])) for k in st_o[0]}
-    print(f"descriptor with orientation: median {res['descriptor_oriented']['total']:.3f} s"
-          f" (describe {res['descriptor_oriented']['describe']:.3f} s)", flush=True)
+    res["descriptor_orientation_" + ("on" if po.orientation else "off")] = o_res = \
+        {k: float(np.median([s[k] for s in st_o])) for k in st_o[0]}
+    o_label = f"descriptor, orientation {'on' if po.orientation else 'off'}"
+    print(f"{o_label}: median {o_res['total']:.3f} s (describe {o_res['describe']:.3f} s)", flush=True)
     if not args.quick:
         _, tp = timed(lambda: surf3d_features(V, m.F, params=params, device=dev, host=True), 1)
         res["descriptor"]["numpy_twins_s"] = tp[0]
@@ -200,10 +201,11 @@ def main(argv=None) -> int:
     md = [f"# bench_spatial_pyramid on {dev.name}", "", f"- date: {res['date']}", f"- CPU: {res['cpu']}"
           f" ({res['cores']} cores)", f"- GPU: {res.get('gpu', '-')}", f"- command: `{res['command']}`", "",
           "| what | median s | min | max |", "| --- | --- | --- | --- |",
-          f"| descriptor, {res['descriptor']['triangles']} triangles, {args.resolution}^3"
+          f"| descriptor, {res['descriptor']['triangles']} triangles, {args.resolution}^3,"
+          f" orientation {'on' if params.orientation else 'off'}"
           f" ({res['descriptor']['keypoints']} keypoints) | {res['descriptor']['median_s']:.3f}"
           f" | {res['descriptor']['min_s']:.3f} | {res['descriptor']['max_s']:.3f} |",
-          f"| descriptor with orientation | {res['descriptor_oriented']['total']:.3f} | - | - |",
+          f"| {o_label} | {o_res['total']:.3f} | - | - |",
           f"| all-pairs matching, {args.shapes} shapes | {res['matching']['median_s']:.3f}"
           f" | {res['matching']['min_s']:.3f} | {res['matching']['max_s']:.3f} |", "",
           f"process CPU seconds (the machine may be shared): descriptor"

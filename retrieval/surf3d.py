@@ -94,7 +94,9 @@ class Surf3DParams:
         the surface mass about it, signed by third moments) instead of the
         grid axes: descriptors invariant to rotations of the shape, at the
         price of the frame's instability where the local mass is nearly
-        isotropic.
+        isotropic.  Default on: on the built-in data set (3DSP, 128^3, five
+        codebook seeds) FT and DCG were equal within one standard deviation
+        either way and NN higher with it (``docs/perf_spatial_pyramid.md``).
     """
 
     resolution: int = 256
@@ -105,7 +107,7 @@ class Surf3DParams:
     density: float = 2.0
     cell: float = 4.0
     samples: int = 3
-    orientation: bool = False
+    orientation: bool = True
 
     def __post_init__(self):
         if not isinstance(self.resolution, (int, np.integer)) or not 16 <= self.resolution <= 1024:

@@ -149,7 +149,8 @@ def test_descriptor_kernel_equals_numpy(device, rng):
     np.testing.assert_allclose(Dk, Dn, rtol=1e-5, atol=1e-6 * np.abs(Dn).max())
 
 
-def test_translation_invariance(device):
+@pytest.mark.parametrize("orientation", [False, True])
+def test_translation_invariance(device, orientation):
     # a shape's grid and the same grid shifted by 8 voxels (a multiple of every lattice step used):
     # the same keypoints, shifted, with the same descriptors
     from canonforms.canon.meshops import icosphere
@@ -162,7 +163,8 @@ def test_translation_invariance(device):
     B = np.zeros_like(A)
     B[8:, 8:, 8:] = A[:-8, :-8, :-8]
     assert abs(B.sum() - A.sum()) < 1e-9 * A.sum()
-    params = S.Surf3DParams(resolution=64, octaves=2, base_step=1, threshold=0.02, max_keypoints=50)
+    params = S.Surf3DParams(resolution=64, octaves=2, base_step=1, threshold=0.02, max_keypoints=50,
+                            orientation=orientation)
     dev = resolve_device(device)
     out = []
     for G in (A, B):
