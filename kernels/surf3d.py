@@ -1,6 +1,7 @@
 """3D SURF on a voxel grid: integral volume, box-filter Hessian responses, 4-D non-maximum
-suppression with sub-sample refinement, Haar-wavelet descriptors (NVIDIA Warp; the response
-kernel has an OpenCL twin, ``kernels/cl/surf3d.cl``).
+suppression with sub-sample refinement (NVIDIA Warp; the response kernel has an OpenCL twin,
+``kernels/cl/surf3d.cl``).  Keypoint frames and Haar-wavelet descriptors are in
+:mod:`canonforms.kernels.surf3d_describe` (re-exported here).
 
 Data
 ----
@@ -49,16 +50,6 @@ the quadratic through the central differences of ``R`` (Brown & Lowe 2002):
 component is below 0.5 (otherwise the maximum lies nearer another sample and
 the point is dropped, as OpenSURF does).
 
-Descriptor (:func:`haar_descriptors`): a keypoint at ``p`` (voxels) with scale
-``sigma`` (voxels) is described on a cube of side ``3 * cell * sigma`` cut into
-``3 x 3 x 3`` cells; each cell holds ``samples^3`` points at which the Haar
-wavelet responses ``dx, dy, dz`` of side ``2 round(sigma)`` (at least 2) are
-taken, weighted by a Gaussian of standard deviation ``0.25`` of the cube side
-centred at ``p``; a cell stores ``sum dx, sum dy, sum dz, sum |dx|, sum |dy|,
-sum |dz|`` (162 values; normalised to unit length by the caller).  Sample
-points are rounded to voxels, so an integer translation of the grid leaves the
-descriptor unchanged up to float64 rounding of the integral volume.
-
 Precision: the integral volume is float64 (a 256^3 grid of areas sums 16.7M
 values); responses and descriptors are float32.
 
@@ -82,7 +73,6 @@ __all__ = [
     "integral_volume",
     "hessian_responses",
     "nms_refine",
-    "haar_descriptors",
     "max_response",
 ]
 
@@ -93,8 +83,6 @@ HESSIAN_W3 = 0.7603
 #: a lattice point whose filter cube holds at most this density (voxel-face units) has
 #: response 0: every box sum is zero up to the rounding of the integral volume
 SUPPORT_TOL = wp.constant(1e-9)
-#: Gaussian weight of the descriptor: standard deviation over the cube side
-DESCRIPTOR_SIGMA_FRACTION = 0.25
 
 
 # ----------------------------------------------------------------------------- Warp functions
@@ -195,27 +183,13 @@ def _prefix_lines(I: wp.array(dtype=wp.float64), n1: int, stride: int):
         I[idx] = s
 
 
-@wp.kernel
-def _hessian_kernel(
-    I: wp.array(dtype=wp.float64),
-    n1: int,
-    n: int,
-    step: int,
-    sizes: wp.array(dtype=int),
-    w2: wp.float64,
-    w3: wp.float64,
-    R: wp.array(dtype=wp.float32),
-):
-    s, i, j, k = wp.tid()
-    half = step / 2
-    c = wp.vec3i(i * step + half, j * step + half, k * step + half)
-    L = sizes[s]
+@wp.func
+def _det_response(I: wp.array(dtype=wp.float64), n1: int, c: wp.vec3i, L: int, w2: wp.float64, w3: wp.float64):
     # every box of this filter lies in the cube of side L about c: no area there, no response
     r = (L - 1) / 2
     if _box(I, n1, wp.vec3i(c[0] - r, c[1] - r, c[2] - r),
             wp.vec3i(c[0] + r + 1, c[1] + r + 1, c[2] + r + 1)) <= wp.float64(SUPPORT_TOL):
-        R[((s * n + i) * n + j) * n + k] = wp.float32(0.0)
-        return
+        return wp.float32(0.0)
     norm = wp.float64(1.0) / (wp.float64(L) * wp.float64(L) * wp.float64(L))
     dxx = _d2(I, n1, c, L, 0) * norm
     dyy = _d2(I, n1, c, L, 1) * norm
@@ -225,7 +199,37 @@ def _hessian_kernel(
     dyz = _dmix(I, n1, c, L, 1, 2) * norm
     det = (dxx * dyy * dzz + wp.float64(2.0) * w3 * dxy * dxz * dyz
            - w2 * (dxx * dyz * dyz + dyy * dxz * dxz + dzz * dxy * dxy))
-    R[((s * n + i) * n + j) * n + k] = wp.float32(wp.abs(det))
+    return wp.float32(wp.abs(det))
+
+
+@wp.kernel
+def _hessian_kernel(
+    I: wp.array(dtype=wp.float64),
+    n1: int,
+    n: int,
+    step: int,
+    sizes: wp.array(dtype=int),
+    n_sizes: int,
+    rmax: int,
+    chunk: int,
+    w2: wp.float64,
+    w3: wp.float64,
+    R: wp.array(dtype=wp.float32),
+):
+    # thread (i, j, kc): lattice points k in [kc * chunk, kc * chunk + chunk) of line (i, j), every size
+    i, j, kc = wp.tid()
+    half = step / 2
+    k_end = wp.min(n, kc * chunk + chunk)
+    for k in range(kc * chunk, k_end):
+        c = wp.vec3i(i * step + half, j * step + half, k * step + half)
+        # the cube of the largest filter holds every box of every size: empty, every response is 0
+        empty = _box(I, n1, wp.vec3i(c[0] - rmax, c[1] - rmax, c[2] - rmax),
+                     wp.vec3i(c[0] + rmax + 1, c[1] + rmax + 1, c[2] + rmax + 1)) <= wp.float64(SUPPORT_TOL)
+        for s in range(n_sizes):
+            v = wp.float32(0.0)
+            if not empty:
+                v = _det_response(I, n1, c, sizes[s], w2, w3)
+            R[((s * n + i) * n + j) * n + k] = v
 
 
 @wp.kernel
@@ -308,70 +312,6 @@ def _nms_kernel(
         out_resp[slot] = c + half * wp.dot(g, off)
 
 
-@wp.kernel
-def _descriptor_kernel(
-    I: wp.array(dtype=wp.float64),
-    n1: int,
-    kps: wp.array(dtype=wp.vec4d),
-    cell: wp.float64,
-    samples: int,
-    out: wp.array2d(dtype=wp.float32),
-):
-    # one thread a (keypoint, cell); kps[t] = (x, y, z, sigma) in voxels
-    t, cidx = wp.tid()
-    kp = kps[t]
-    sigma = kp[3]
-    cx = cidx / 9
-    cy = (cidx / 3) % 3
-    cz = cidx % 3
-    hs = wp.max(1, int(wp.round(sigma)))
-    side = wp.float64(3.0) * cell * sigma
-    gs = side * wp.float64(DESCRIPTOR_SIGMA_FRACTION)
-    inv2g = wp.float64(0.5) / (gs * gs)
-    norm = wp.float64(1.0) / wp.float64(8 * hs * hs * hs)
-    fs = wp.float64(samples)
-    sx = wp.float64(0.0)
-    sy = wp.float64(0.0)
-    sz = wp.float64(0.0)
-    ax = wp.float64(0.0)
-    ay = wp.float64(0.0)
-    az = wp.float64(0.0)
-    for a in range(samples):
-        ox = (wp.float64(cx) - wp.float64(1.5) + (wp.float64(a) + wp.float64(0.5)) / fs) * cell * sigma
-        for b in range(samples):
-            oy = (wp.float64(cy) - wp.float64(1.5) + (wp.float64(b) + wp.float64(0.5)) / fs) * cell * sigma
-            for e in range(samples):
-                oz = (wp.float64(cz) - wp.float64(1.5) + (wp.float64(e) + wp.float64(0.5)) / fs) * cell * sigma
-                qx = int(wp.round(kp[0] + ox))
-                qy = int(wp.round(kp[1] + oy))
-                qz = int(wp.round(kp[2] + oz))
-                g = wp.exp(-(ox * ox + oy * oy + oz * oz) * inv2g) * norm
-                lo = wp.vec3i(qx - hs, qy - hs, qz - hs)
-                hi = wp.vec3i(qx + hs, qy + hs, qz + hs)
-                mid = wp.vec3i(qx, qy, qz)
-                full = _box(I, n1, lo, hi)
-                lx = _box(I, n1, lo, wp.vec3i(mid[0], hi[1], hi[2]))
-                ly = _box(I, n1, lo, wp.vec3i(hi[0], mid[1], hi[2]))
-                lz = _box(I, n1, lo, wp.vec3i(hi[0], hi[1], mid[2]))
-                # upper half minus lower half = full - 2 lower
-                dx = (full - wp.float64(2.0) * lx) * g
-                dy = (full - wp.float64(2.0) * ly) * g
-                dz = (full - wp.float64(2.0) * lz) * g
-                sx += dx
-                sy += dy
-                sz += dz
-                ax += wp.abs(dx)
-                ay += wp.abs(dy)
-                az += wp.abs(dz)
-    o = cidx * 6
-    out[t, o + 0] = wp.float32(sx)
-    out[t, o + 1] = wp.float32(sy)
-    out[t, o + 2] = wp.float32(sz)
-    out[t, o + 3] = wp.float32(ax)
-    out[t, o + 4] = wp.float32(ay)
-    out[t, o + 5] = wp.float32(az)
-
-
 # ----------------------------------------------------------------------------- launchers
 
 def _check_sizes(sizes) -> np.ndarray:
@@ -433,7 +373,7 @@ def integral_volume(A, *, device=None, scale: float = 1.0):
 
 
 def hessian_responses(I, res: int, *, sizes, step: int, device=None, w2: float = HESSIAN_W2,
-                      w3: float = HESSIAN_W3, as_numpy: bool = True):
+                      w3: float = HESSIAN_W3, as_numpy: bool = True, points_per_thread: int | None = None):
     """Box-filter Hessian saliency ``|det|`` on the sample lattice of one octave.
 
     Parameters
@@ -450,6 +390,11 @@ def hessian_responses(I, res: int, *, sizes, step: int, device=None, w2: float =
         ``"cpu"``, ``"cuda[:i]"`` or ``"opencl[:i]"`` (the OpenCL twin).
     as_numpy : bool
         Return a host array; otherwise a Warp array on the device (Warp only).
+    points_per_thread : int, optional
+        Lattice points along ``k`` a Warp thread evaluates (every size each);
+        default: a whole lattice line on the CPU (a Warp CPU thread costs more
+        than the test of an empty point), one point on a GPU.  The responses
+        do not depend on it.
 
     Returns
     -------
@@ -471,9 +416,15 @@ def hessian_responses(I, res: int, *, sizes, step: int, device=None, w2: float =
         I = wp.array(np.ascontiguousarray(np.asarray(I, np.float64).ravel()), dtype=wp.float64, device=name)
     if I.shape[0] != n1**3:
         raise ValueError(f"I has {I.shape[0]} entries, expected (N+1)^3 = {n1 ** 3}")
+    # a Warp CPU thread costs more than the test of an empty lattice point: a whole line of the
+    # lattice a thread there, one point a thread on a GPU
+    chunk = int(points_per_thread) if points_per_thread is not None else (n if dev.is_cpu else 1)
+    if chunk < 1:
+        raise ValueError(f"points_per_thread must be >= 1, got {points_per_thread!r}")
     R = wp.empty(S.size * n**3, dtype=wp.float32, device=name)
-    wp.launch(_hessian_kernel, dim=(S.size, n, n, n),
-              inputs=[I, n1, n, step, wp.array(S, dtype=int, device=name), wp.float64(w2), wp.float64(w3), R],
+    wp.launch(_hessian_kernel, dim=(n, n, (n + chunk - 1) // chunk),
+              inputs=[I, n1, n, step, wp.array(S, dtype=int, device=name), int(S.size), int((S.max() - 1) // 2),
+                      chunk, wp.float64(w2), wp.float64(w3), R],
               device=name)
     if as_numpy:
         return R.numpy().reshape(S.size, n, n, n)
@@ -574,44 +525,14 @@ def nms_refine(R, *, threshold: float, max_keypoints: int = 1 << 16, device=None
     return P[order], r[order]
 
 
-def haar_descriptors(I, res: int, keypoints, *, cell: float, samples: int, device=None) -> np.ndarray:
-    """Raw 162-D Haar descriptors of keypoints (unnormalised).
+from .surf3d_describe import (  # noqa: E402  (re-exported: one namespace for the 3D SURF kernels)
+    DESCRIPTOR_SIGMA_FRACTION,
+    FRAME_SIGN_TOL,
+    ORIENTATION_RADIUS,
+    ORIENTATION_WINDOW,
+    haar_descriptors,
+    keypoint_frames,
+)
 
-    Parameters
-    ----------
-    I : warp.array ((N+1)^3,) float64 or host array
-        Integral volume.
-    res : int
-        ``N``.
-    keypoints : (k, 4) float
-        ``(x, y, z, sigma)`` in voxels (voxel ``c`` has centre ``c``).
-    cell : float
-        Cell side in units of ``sigma``.
-    samples : int
-        Sample points a cell along each axis.
-    device : None or str
-        A Warp device.
-
-    Returns
-    -------
-    D : (k, 162) float32
-        Per cell ``sum dx, sum dy, sum dz, sum |dx|, sum |dy|, sum |dz|``.
-    """
-    K = np.ascontiguousarray(keypoints, np.float64)
-    if K.ndim != 2 or K.shape[1] != 4:
-        raise ValueError(f"keypoints must be (k, 4), got shape {K.shape}")
-    if K.shape[0] and (not np.all(np.isfinite(K)) or np.any(K[:, 3] <= 0)):
-        raise ValueError("keypoints must be finite with positive sigma")
-    dev = resolve_device(device, like=I)
-    if not dev.is_warp:
-        raise ValueError(f"haar_descriptors runs on a Warp device, got {dev.name}")
-    name = dev.warp_name
-    if K.shape[0] == 0:
-        return np.zeros((0, 162), np.float32)
-    if not isinstance(I, wp.array):
-        I = wp.array(np.ascontiguousarray(np.asarray(I, np.float64).ravel()), dtype=wp.float64, device=name)
-    out = wp.zeros((K.shape[0], 162), dtype=wp.float32, device=name)
-    wp.launch(_descriptor_kernel, dim=(K.shape[0], 27),
-              inputs=[I, res + 1, wp.array(K, dtype=wp.vec4d, device=name), wp.float64(cell), int(samples), out],
-              device=name)
-    return out.numpy()
+__all__ += ["DESCRIPTOR_SIGMA_FRACTION", "FRAME_SIGN_TOL", "ORIENTATION_RADIUS", "ORIENTATION_WINDOW",
+            "keypoint_frames", "haar_descriptors"]
