@@ -8,7 +8,7 @@ import pytest
 from canonforms.canon import Mesh
 from canonforms.canon.meshops import icosphere
 from canonforms.canon.skeleton import collapse_to_skeleton, contract_mesh, curve_skeleton
-from canonforms.canon.skeleton.graph import join_pieces, recentre, skeleton_distances, smooth_chains
+from canonforms.canon.skeleton.graph import join_pieces, recentre, skeleton_distances, smooth_chains, straighten
 
 from skeleton_shapes import capsule, star, star_directions
 
@@ -146,3 +146,15 @@ def test_graph_helpers():
     assert Ej.tolist() == [[0, 1], [1, 2]]
     D = skeleton_distances(np.array([[0.0, 0, 0], [3.0, 4.0, 0], [3.0, 4.0, 2.0]]), np.array([[0, 1], [1, 2]]))
     assert np.isclose(D[0, 2], 7.0)
+
+
+def test_straighten_keeps_bone_lengths_and_first_bone_directions():
+    # a junction (0, owning the most vertices) with a bent arm 0-1-2-3 and a straight arm 0-4 and a leg 0-5
+    nodes = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 1.0, 0], [0.0, 1.0, 0], [0.0, 0, 2.0], [0.0, -1.0, 0]])
+    E = np.array([[0, 1], [1, 2], [2, 3], [0, 4], [0, 5]])
+    v2n = np.array([0, 0, 0, 1, 2, 3, 4, 5])
+    P = straighten(nodes, E, v2n)
+    assert np.allclose(P[0], nodes[0]) and np.allclose(P[[4, 5]], nodes[[4, 5]])
+    assert np.allclose(P[1:4], [[1.0, 0, 0], [2.0, 0, 0], [3.0, 0, 0]])
+    L = lambda X: np.linalg.norm(X[E[:, 0]] - X[E[:, 1]], axis=1)  # noqa: E731
+    assert np.allclose(L(P), L(nodes))

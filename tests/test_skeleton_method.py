@@ -20,10 +20,10 @@ def test_registered():
     info = METHODS["skeleton"]
     assert info.label == "Skeleton"
     assert info.defaults["simplify_to"] == 2000 and info.defaults["smacof_rtol"] == 1e-3
-    assert info.defaults["smacof_max_iter"] == 100
+    assert info.defaults["smacof_max_iter"] == 3 and info.defaults["smacof_init"] == "straightened"
 
 
-@pytest.mark.parametrize("cls,variant", [("humanoid", None), ("quadruped", "noise"), ("snake", "topo_noise")])
+@pytest.mark.parametrize("cls,variant", [("man", None), ("cat", "noise"), ("snake", "topo_noise"), ("octopus", None)])
 def test_finite_form_with_the_input_faces_and_details_kept(cls, variant):
     mesh = generate_model(cls, 1, 2, variant=variant)
     form = canonical_form(mesh, "skeleton", device=HOST)
@@ -37,10 +37,21 @@ def test_finite_form_with_the_input_faces_and_details_kept(cls, variant):
 
 def test_straightens_a_pose_pair():
     # two poses of one subject (shared connectivity): their forms are closer than the inputs
-    a = generate_model("humanoid", 0, 0)
-    b = generate_model("humanoid", 0, 1)
+    a = generate_model("man", 0, 0)
+    b = generate_model("man", 0, 1)
     fa, fb = canonical_form(a, "skeleton", device=HOST), canonical_form(b, "skeleton", device=HOST)
     assert pose_residual(fa, fb) < 0.75 * pose_residual(a, b)
+
+
+@pytest.mark.parametrize("cls", ["octopus", "spider"])
+def test_many_armed_pose_pair_is_not_made_worse(cls):
+    # eight legs at one junction: SMACOF from the posed nodes (the MATLAB start, 100 updates) put the
+    # forms of two poses further apart than the poses; the straightened start with 3 updates does not
+    a, b = generate_model(cls, 0, 0), generate_model(cls, 0, 1)
+    fa, fb = canonical_form(a, "skeleton", device=HOST), canonical_form(b, "skeleton", device=HOST)
+    assert pose_residual(fa, fb) < pose_residual(a, b)
+    old = [canonical_form(m, "skeleton", device=HOST, smacof_init="nodes", smacof_max_iter=100) for m in (a, b)]
+    assert pose_residual(fa, fb) < pose_residual(*old)
 
 
 def test_same_form_on_every_backend(device):
@@ -75,3 +86,7 @@ def test_bad_input():
         canonical_form(Mesh(np.vstack([V, [[4.0, 0, 0]]]), F), "skeleton", device=HOST)
     with pytest.raises(ValueError, match="simplify_to"):
         canonical_form(Mesh(V, F), "skeleton", device=HOST, simplify_to=1)
+    with pytest.raises(ValueError, match="smacof_init"):
+        canonical_form(Mesh(V, F), "skeleton", device=HOST, smacof_init="random")
+    with pytest.raises(ValueError, match="smacof_max_iter"):
+        canonical_form(Mesh(V, F), "skeleton", device=HOST, smacof_max_iter=-1)

@@ -38,11 +38,11 @@ import numpy as np
 
 from ..mesh import Mesh
 from .contraction import ContractionResult, contract_mesh
-from .graph import compact, join_pieces, merge_junctions, recentre, skeleton_distances, smooth_chains
+from .graph import compact, join_pieces, merge_junctions, recentre, skeleton_distances, smooth_chains, straighten
 from .surgery import collapse_to_skeleton
 
 __all__ = ["Skeleton", "curve_skeleton", "contract_mesh", "ContractionResult", "collapse_to_skeleton",
-           "skeleton_distances"]
+           "skeleton_distances", "straighten"]
 
 
 @dataclass(frozen=True)

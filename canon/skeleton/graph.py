@@ -11,7 +11,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, shortest_path
 
-__all__ = ["recentre", "merge_junctions", "join_pieces", "skeleton_distances", "compact"]
+__all__ = ["recentre", "merge_junctions", "join_pieces", "skeleton_distances", "compact", "smooth_chains",
+           "straighten"]
 
 
 def recentre(V: np.ndarray, vertex_to_node: np.ndarray, k: int) -> np.ndarray:
@@ -175,4 +176,56 @@ def smooth_chains(nodes, edges, *, iterations: int = 10, step: float = 0.5) -> n
     for _ in range(iterations):
         M = (A @ P) / np.maximum(deg, 1)[:, None]
         P[chain] = (1.0 - step) * P[chain] + step * M[chain]
+    return P
+
+
+def straighten(nodes, edges, vertex_to_node) -> np.ndarray:
+    """``(k, 3)``: the skeleton with every branch straightened along its first bone.
+
+    A breadth-first tree is grown from the root, the junction (degree >= 3)
+    that owns the most vertices (the node owning the most if there is no
+    junction).  Leaving the root or a junction, a branch keeps the direction
+    of its first bone; every later bone of the branch continues in that
+    direction with its own length, so a bent limb becomes a straight one
+    pointing where the limb leaves the body.  Bone lengths along the tree are
+    kept exactly, the root does not move.  Non-tree bones (loops of a
+    higher-genus skeleton) are not enforced.  A node of another piece than
+    the root's keeps its position.
+    """
+    from collections import deque
+
+    N = np.asarray(nodes, dtype=np.float64)
+    k = len(N)
+    E = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    P = N.copy()
+    if k == 0 or len(E) == 0:
+        return P
+    deg = np.bincount(E.ravel(), minlength=k)
+    owned = np.bincount(np.asarray(vertex_to_node, dtype=np.int64), minlength=k)
+    cand = np.flatnonzero(deg >= 3)
+    if len(cand) == 0:
+        cand = np.arange(k)
+    root = int(cand[np.argmax(owned[cand])])
+    adj = [[] for _ in range(k)]
+    for a, b in E.tolist():
+        adj[a].append(b)
+        adj[b].append(a)
+    direction = np.zeros((k, 3))
+    seen = np.zeros(k, dtype=bool)
+    seen[root] = True
+    queue = deque([root])
+    while queue:
+        p = queue.popleft()
+        for c in adj[p]:
+            if seen[c]:
+                continue
+            seen[c] = True
+            bone = N[c] - N[p]
+            length = float(np.linalg.norm(bone))
+            if p == root or deg[p] >= 3:
+                direction[c] = bone / length if length > 0 else direction[p]
+            else:
+                direction[c] = direction[p]
+            P[c] = P[p] + length * direction[c]
+            queue.append(c)
     return P
