@@ -45,17 +45,23 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--variants", default="clean,noise,topo_noise")
-    ap.add_argument("--classes", type=int, default=10, help="first N classes (the default data set has 10)")
+    ap.add_argument("--classes", type=int, default=len(SYNTHETIC_CLASSES), help="first N classes")
     ap.add_argument("--subjects", type=int, default=2)
     ap.add_argument("--poses", type=int, default=3)
     ap.add_argument("--classic-subjects", default="0")
     ap.add_argument("--classic-poses", default="0,1")
+    ap.add_argument("--classic-variants", default="clean", help="variants on which classic MDS runs")
+    ap.add_argument("--matlab-start", action="store_true",
+                    help="also run the skeleton row with the MATLAB code's SMACOF start (node positions, 100 updates)")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"))
     args = ap.parse_args(argv)
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
     classes = list(SYNTHETIC_CLASSES[: args.classes])
     csub = {int(s) for s in args.classic_subjects.split(",") if s.strip()}
     cpos = {int(p) for p in args.classic_poses.split(",") if p.strip()}
+    cvar = {v.strip() for v in args.classic_variants.split(",") if v.strip()}
+    sk_methods = ["skeleton"] + (["skeleton_matlab"] if args.matlab_start else [])
+    extra = {"skeleton_matlab": ("skeleton", {"smacof_init": "nodes", "smacof_max_iter": 100})}
 
     keys = [(v, c, s, p) for v in variants for c in classes for s in range(args.subjects) for p in range(args.poses)]
     meshes, forms, rows, failures = {}, {}, [], []
@@ -63,11 +69,12 @@ def main(argv=None):
         v, c, s, p = key
         mesh = generate_model(c, s, p, variant=None if v == "clean" else v)
         meshes[key] = mesh
-        methods = ["skeleton"] + (["classic_mds"] if s in csub and p in cpos else [])
+        methods = sk_methods + (["classic_mds"] if s in csub and p in cpos and v in cvar else [])
         for method in methods:
             t0 = time.perf_counter()
             try:
-                f = canonical_form(mesh, method, device=args.device)
+                name, kw = extra.get(method, (method, {}))
+                f = canonical_form(mesh, name, device=args.device, **kw)
                 ok = f.vertices.shape == mesh.vertices.shape and np.array_equal(f.faces, mesh.faces) \
                     and bool(np.all(np.isfinite(f.vertices)))
                 if not ok:
@@ -95,7 +102,7 @@ def main(argv=None):
                     continue
                 rec = {"variant": v, "class": c, "subject": s, "poses": [p, q],
                        "input": pose_residual(meshes[a], meshes[b])}
-                for method in ("skeleton", "classic_mds"):
+                for method in sk_methods + ["classic_mds"]:
                     if (a, method) in forms and (b, method) in forms:
                         rec[method] = pose_residual(forms[a, method], forms[b, method])
                 pairs.append(rec)
@@ -125,11 +132,12 @@ def main(argv=None):
         lines.append(f"| {v} | {len(both)} | {mean(es):.4f} | {mean(ec):.4f} | {mean(ds):.4f} | {mean(dc):.4f} |"
                      f" {wins_e}/{len(both)} / {wins_d}/{len(both)} |")
     lines += ["", "## Skeleton row on every model", "",
-              "| variant | models | edge distortion | detail error | seconds (median) |", "| --- | --- | --- | --- | --- |"]
-    for v in variants:
-        sk = [r for r in rows if r["variant"] == v and r["method"] == "skeleton"]
+              "| variant | method | models | edge distortion | detail error | seconds (median) |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for v, m in itertools.product(variants, sk_methods):
+        sk = [r for r in rows if r["variant"] == v and r["method"] == m]
         if sk:
-            lines.append(f"| {v} | {len(sk)} | {mean([r['edge_distortion'] for r in sk]):.4f} |"
+            lines.append(f"| {v} | {m} | {len(sk)} | {mean([r['edge_distortion'] for r in sk]):.4f} |"
                          f" {mean([r['detail_error'] for r in sk]):.4f} | {np.median([r['seconds'] for r in sk]):.2f} |")
     lines += ["", "## Pose residual of same-subject pairs", "",
               "| variant | pairs | input | skeleton | classic MDS (its pairs) | input (those pairs) | skeleton (those pairs) |",
@@ -142,13 +150,18 @@ def main(argv=None):
         lines.append(f"| {v} | {len(pv)} | {mean([r['input'] for r in pv]):.4f} | {mean([r['skeleton'] for r in pv]):.4f} |"
                      f" {mean([r['classic_mds'] for r in pc]):.4f} ({len(pc)}) | {mean([r['input'] for r in pc]):.4f} |"
                      f" {mean([r['skeleton'] for r in pc]):.4f} |")
-    lines += ["", "### Per class (clean, all pairs)", "", "| class | input | skeleton | classic MDS |", "| --- | --- | --- | --- |"]
-    for c in classes:
-        pv = [r for r in pairs if r["variant"] == "clean" and r["class"] == c and "skeleton" in r]
+    ms = " | ".join(sk_methods)
+    lines += ["", "### Per class (clean, all pairs; classic MDS on its pairs)", "",
+              f"| class | input | {ms} | classic MDS | input (classic's pairs) | {ms} (classic's pairs) |",
+              "| --- " * (4 + 2 * len(sk_methods)) + "|"]
+    for c in classes + [None]:
+        pv = [r for r in pairs if r["variant"] == "clean" and (c is None or r["class"] == c) and "skeleton" in r]
         pc = [r for r in pv if "classic_mds" in r]
         if pv:
-            lines.append(f"| {c} | {mean([r['input'] for r in pv]):.3f} | {mean([r['skeleton'] for r in pv]):.3f} |"
-                         f" {mean([r['classic_mds'] for r in pc]):.3f} |")
+            a = " | ".join(f"{mean([r[m] for r in pv if m in r]):.3f}" for m in sk_methods)
+            b = " | ".join(f"{mean([r[m] for r in pc if m in r]):.3f}" for m in sk_methods)
+            lines.append(f"| {c or '**all**'} | {mean([r['input'] for r in pv]):.3f} | {a} |"
+                         f" {mean([r['classic_mds'] for r in pc]):.3f} | {mean([r['input'] for r in pc]):.3f} | {b} |")
     lines += ["", "## Failures", ""]
     lines += [f"- {f['variant']} {f['model']} {f['method']}: {f['error']}" for f in failures] or ["none"]
     out = Path(args.out)

@@ -97,7 +97,7 @@ def test_rigid_shape_is_kept():
     ("lian", {"n_seeds": 0}),
     ("lian", {"guide_vertices": 2}),
     ("lian", {"handle_weight": float("nan")}),
-    ("lian", {"seam_rings": -1}),
+    ("lian", {"seam_width": -1.0}),
 ])
 def test_bad_parameters(meth, bad):
     from canonforms.canon.meshops import icosphere

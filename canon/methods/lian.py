@@ -21,8 +21,8 @@ joined.  Here:
    carries its original vertices onto their guide positions;
 4. the parts joined smoothly by as-rigid-as-possible deformation
    (:class:`canonforms.canon.arap.ARAP`) of the original mesh, started from
-   the moved parts: every vertex at least ``seam_rings`` edges away from a
-   part boundary is a soft handle whose target is its rigidly moved
+   the moved parts: every vertex at least ``seam_width * sqrt(area)`` away
+   from a part boundary (along the edges) is a soft handle whose target is its rigidly moved
    position; the seam bands are free and ARAP closes them.
 
 A disconnected mesh is processed one connected component at a time
@@ -33,7 +33,7 @@ this library's own choices (Lai's random walks on the original mesh, the
 segmentation methods.md names for this row, and ARAP with soft rigid
 targets), not a transcription of the paper's procedure; the segmentation
 parameters are *unverified* (``n_seeds``, ``min_area``; Lai's ``eta`` and
-``sigma`` as published), and so are ``seam_rings`` and ``handle_weight``.
+``sigma`` as published), and so are ``seam_width`` and ``handle_weight``.
 """
 
 from __future__ import annotations
@@ -46,35 +46,37 @@ from ..registry import register
 __all__ = ["lian"]
 
 
-def _seam_distance(F: np.ndarray, vertex_part: np.ndarray, n: int, rings: int) -> np.ndarray:
-    """``(n,)`` edge-hop distance of each vertex to a part boundary, capped at ``rings``.
+def _seam_distance(V: np.ndarray, F: np.ndarray, vertex_part: np.ndarray, limit: float) -> np.ndarray:
+    """``(n,)`` distance along the edges from each vertex to the nearest part boundary, capped at ``limit``.
 
-    A vertex is on a boundary (distance 0) when its incident faces carry more
-    than one part label.
+    A vertex is on a boundary (distance 0) when one of its edges joins two
+    part labels; the distance is the shortest path through mesh edges
+    (Euclidean edge lengths, Dijkstra from all boundary vertices at once),
+    so a band of width ``limit`` has the same extent on the surface at any
+    resolution.  Vertices farther than ``limit`` (or in a part without a
+    boundary) get ``inf``.
     """
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import dijkstra
+
     from ..quality import unique_edges
 
+    n = len(V)
     E = unique_edges(F)
-    dist = np.full(n, rings, dtype=np.int64)
     on = vertex_part[E[:, 0]] != vertex_part[E[:, 1]]
-    front = np.zeros(n, dtype=bool)
-    front[E[on, 0]] = True
-    front[E[on, 1]] = True
-    dist[front] = 0
-    for r in range(1, rings):
-        nxt = np.zeros(n, dtype=bool)
-        nxt[E[front[E[:, 0]], 1]] = True
-        nxt[E[front[E[:, 1]], 0]] = True
-        nxt &= dist > r
-        dist[nxt] = r
-        front = nxt
-    return dist
+    src = np.unique(E[on].ravel())
+    if src.size == 0:
+        return np.full(n, np.inf)
+    w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    w = np.maximum(w, 1e-12 * max(float(w.max()), 1e-300))  # zero-length edges still connect
+    A = sp.csr_matrix((np.r_[w, w], (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n))
+    return dijkstra(A, directed=False, indices=src, min_only=True, limit=float(limit))
 
 
 @register("lian", label="Lian et al.",
           approximation="random-walk parts of the original mesh joined by ARAP with soft rigid targets")
 def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 24, min_area: float = 0.01,
-         seam_rings: int = 2, handle_weight: float = 1.0, max_iter: int = 20, geodesic_method: str = "fmm",
+         seam_width: float = 0.05, handle_weight: float = 1.0, max_iter: int = 20, geodesic_method: str = "fmm",
          seed: int = 0):
     """Near-rigid parts of the original mesh moved rigidly onto an MDS guide and joined by ARAP.
 
@@ -93,9 +95,11 @@ def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 24, min
         ``docs/perf_constrained_lian.md`` for the trade-off on the built-in data set).
     min_area : float
         Parts below this fraction of the area merge into a neighbour (0.01).
-    seam_rings : int
-        Width, in edge rings, of the free band around each part boundary
-        (default 2).
+    seam_width : float
+        Half-width of the free band around each part boundary, as a fraction
+        of ``sqrt(surface area)`` of the connected component (default 0.05:
+        about two edge rings at 2,000 vertices); measured along the edges, so
+        the band keeps its extent on the surface at any resolution.
     handle_weight : float
         Soft-handle weight of the part vertices, relative to the mean
         diagonal of the cotangent Laplacian (default 1).
@@ -118,7 +122,8 @@ def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 24, min
     if guide_vertices is not None:
         _check_positive_int("guide_vertices", guide_vertices, 4)
     _check_positive_int("n_seeds", n_seeds)
-    _check_positive_int("seam_rings", seam_rings, 0)
+    if not (np.isfinite(seam_width) and seam_width >= 0):
+        raise ValueError(f"seam_width must be finite and >= 0, got {seam_width!r}")
     _check_positive_int("max_iter", max_iter)
     if not (np.isfinite(handle_weight) and handle_weight > 0):
         raise ValueError(f"handle_weight must be positive and finite, got {handle_weight!r}")
@@ -143,8 +148,10 @@ def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 24, min
                 continue
             moved[vp] = procrustes(G[vp], V[vp]).apply(V[vp])
             fitted[vp] = True
-        dist = _seam_distance(F, part, n, int(seam_rings))
-        handles = np.flatnonzero(fitted & (dist >= seam_rings))
+        area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()
+        width = float(seam_width) * float(np.sqrt(area))
+        dist = _seam_distance(V, F, part, width)
+        handles = np.flatnonzero(fitted & (dist >= width))
         if handles.size < 3:
             # one part only, or seams everywhere: the guide-aligned mesh as one rigid piece
             handles = np.flatnonzero(fitted) if np.count_nonzero(fitted) >= 3 else np.arange(n)
