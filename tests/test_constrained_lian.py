@@ -105,3 +105,18 @@ def test_bad_parameters(meth, bad):
     V, F = icosphere(1)
     with pytest.raises(ValueError, match=next(iter(bad))):
         canonical_form(Mesh(V, F), meth, device=DEV, **bad)
+
+
+def test_lian_form_agrees_at_two_resolutions():
+    # the seam band has a geometric width, so a simplification of the mesh gets the same form: compare
+    # the fine form at every vertex with the coarse form at the vertex it was collapsed into, after a
+    # similarity alignment, against the same comparison of the two inputs (the collapse's own offset)
+    from canonforms.canon.meshops import simplify
+
+    fine = generate_model("man", 0, 0, n_vertices=3000)
+    coarse = simplify(fine, 1200)
+    vm = np.asarray(coarse.metadata["vertex_map"])
+    ff = canonical_form(fine, "lian", device=DEV).vertices
+    fc = canonical_form(coarse, "lian", device=DEV).vertices
+    base = pose_residual(fine.vertices, coarse.vertices[vm])
+    assert pose_residual(ff, fc[vm]) < base + 0.03  # measured 0.048 against 0.039
