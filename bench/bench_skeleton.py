@@ -42,7 +42,7 @@ PAPER_TABLE7 = "skeleton methods 11-94 s a model (Pickup et al. 2018, Table 7)"
 def _stages(mesh, device, simplify_to):
     from canonforms.canon.mds import smacof
     from canonforms.canon.procrustes import procrustes
-    from canonforms.canon.skeleton import curve_skeleton
+    from canonforms.canon.skeleton import curve_skeleton, straighten
     from canonforms.canon.skeleton_deform import skeleton_deform
 
     t0 = time.perf_counter()
@@ -50,9 +50,11 @@ def _stages(mesh, device, simplify_to):
     t1 = time.perf_counter()
     D = sk.distances()
     np.fill_diagonal(D, 0.0)
-    Q = smacof(D, init=sk.nodes, rtol=1e-3, max_iter=100, device=device).embedding_
+    # the row's defaults: straightened start, 3 Guttman updates
+    start = straighten(sk.nodes, sk.edges, sk.vertex_to_node)
+    Q = smacof(D, init=start, rtol=1e-3, max_iter=3, device=device).embedding_
     w = np.bincount(sk.vertex_to_node, minlength=len(Q)).astype(np.float64)
-    Q = procrustes(sk.nodes, Q, weights=w).apply(Q)
+    Q = procrustes(sk.nodes, Q, weights=w, scale=False, reflection=False).apply(Q)
     t2 = time.perf_counter()
     skeleton_deform(mesh.vertices, mesh.faces, sk.nodes, Q, sk.edges, sk.vertex_to_node)
     t3 = time.perf_counter()
