@@ -17,7 +17,9 @@
 #   rows_tests  the tests of the later rows, 3D spatial pyramids and their kernels on CUDA alone
 #   euclidean unfold skeleton constrained_lian spatial_pyramid
 #               bench_<name>.py --device cuda --quick (each under two minutes)
-#   fullres     all pairs, classic MDS and LS-MDS at n = 10k, 20k, 50k (bench_fullres.py)
+#   fullres     all pairs, classic MDS and LS-MDS at n = 2k, 10k, 50k on a sphere and a tube (bench_fullres.py);
+#               fullres_all every method at 2k-50k
+#   bench       bench/run.py --device cuda over both built-in data sets (issue 19's GPU run)
 #
 # Environment: SITE (PYTHONPATH of the canonforms to measure, default /tmp/site), BENCH (the folder
 # of the bench scripts, default bench), TAG (suffix of the result files, default new), OUT (where
@@ -46,11 +48,11 @@ cmbof() {
 for s in "$@"; do
   echo "=== $s $(date +%T)"
   case $s in
-    tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 150 \
+    tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 270 \
              python3 -m pytest -q -p no:cacheprovider tests/test_geodesics.py tests/test_sampling.py \
              tests/test_smacof.py tests/test_mds.py tests/test_dense.py tests/test_variants.py tests/test_device.py \
              tests/test_raster.py tests/test_clockmatch.py tests/test_pose_kernel.py tests/test_heat.py \
-             tests/test_cmbof.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
+             tests/test_cmbof.py tests/test_fullres_tiles.py tests/test_memory.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
     tests_all) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 550 \
              python3 -m pytest -q -p no:cacheprovider tests 2>&1 | tee "$OUT/tests_all_cuda.log" | tail -25 ;;
     geodesics) geodesics "$SITE" "$BENCH" "$TAG" ;;
@@ -61,20 +63,26 @@ for s in "$@"; do
         echo "--- $fam old"; $fam "$OLD_SITE" "$OLD_BENCH" old
         echo "--- $fam new"; $fam "$SITE" "$BENCH" "$TAG"
       done ;;
-    rows_tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 200 \
+    rows_tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 270 \
              python3 -m pytest -q -p no:cacheprovider tests/test_sparse_smacof.py tests/test_euclidean.py \
              tests/test_conformal.py tests/test_unfold.py tests/test_unfold_methods.py tests/test_fit.py \
              tests/test_arap.py tests/test_segmentation.py tests/test_constrained_lian.py tests/test_skeleton.py \
              tests/test_skeleton_deform.py tests/test_skeleton_method.py tests/test_voxel.py tests/test_surf3d.py \
-             tests/test_spatial_pyramid.py tests/test_order_free.py 2>&1 | tee "$OUT/tests_rows_cuda.log" | tail -25 ;;
+             tests/test_spatial_pyramid.py tests/test_order_free.py tests/test_tet.py tests/test_figures.py 2>&1 | tee "$OUT/tests_rows_cuda.log" | tail -25 ;;
     euclidean|unfold|skeleton|constrained_lian|spatial_pyramid)
            PYTHONPATH=$SITE timeout 120 python3 "$BENCH/bench_$s.py" --device cuda --quick 2>&1 \
              | tee "$OUT/$s.log" | tail -12 ;;
-    fullres) PYTHONPATH=$SITE timeout 300 python3 "$BENCH/bench_fullres.py" --device cuda --sizes 10000,20000,50000 \
-             --shapes sphere --methods geodesics,classic_mds,ls_mds --timeout 90 --out "$OUT" 2>&1 \
-             | tee "$OUT/fullres.log" | tail -20 ;;
+    fullres) PYTHONPATH=$SITE timeout ${FULLRES_S:-330} python3 "$BENCH/bench_fullres.py" --device cuda --sizes 2000,10000,50000 \
+             --shapes sphere,tube --methods geodesics,classic_mds,ls_mds --timeout 120 --budget ${FULLRES_BUDGET:-300} \
+             --out "$OUT" --tag _core 2>&1 | tee "$OUT/fullres.log" | tail -20 ;;
+    fullres_all) PYTHONPATH=$SITE timeout 560 python3 "$BENCH/bench_fullres.py" --device cuda \
+             --sizes 2000,5000,10000,20000,50000 --shapes sphere,tube --timeout 120 --budget 520 --out "$OUT" \
+             --tag _all 2>&1 | tee "$OUT/fullres_all.log" | tail -20 ;;
+    bench) PYTHONPATH=$SITE timeout ${BENCH_S:-590} python3 "$BENCH/run.py" --device cuda --dataset synthetic,synthetic_humans \
+             --jobs ${JOBS:-4} --out "$OUT/bench_cuda" --no-progress > "$OUT/bench_cuda.log" 2>&1
+           tail -30 "$OUT/bench_cuda.log" ;;
     *) echo "unknown section $s (tests tests_all rows_tests geodesics smacof cmbof compare euclidean unfold"\
-            "skeleton constrained_lian spatial_pyramid fullres)"; exit 2 ;;
+            "skeleton constrained_lian spatial_pyramid fullres fullres_all bench)"; exit 2 ;;
   esac
 done
 ls -R "$OUT" | head -40
