@@ -61,36 +61,34 @@ def retrieval_key(framework: str, options: dict, seed: int, form_keys, version: 
                   "forms": list(form_keys), "version": version})
 
 
-def atomic_savez(path: Path, **arrays) -> Path:
-    """``np.savez`` to a temporary file beside ``path``, then :func:`os.replace` onto it."""
+def _atomic_write(path: Path, mode: str, write) -> Path:
+    """``write(fh)`` into a temporary file beside ``path``, then :func:`os.replace` onto it.
+
+    A reader sees either the old file or the whole new one, never a partial
+    write; a killed writer leaves at most a ``*.tmp`` file that is never read.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays)
+        with os.fdopen(fd, mode) as fh:
+            write(fh)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
     return path
+
+
+def atomic_savez(path: Path, **arrays) -> Path:
+    """``np.savez`` to ``path`` atomically (:func:`_atomic_write`)."""
+    return _atomic_write(path, "wb", lambda fh: np.savez(fh, **arrays))
 
 
 def atomic_write_text(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file and :func:`os.replace`."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write ``text`` to ``path`` atomically (:func:`_atomic_write`)."""
+    return _atomic_write(path, "w", lambda fh: fh.write(text))
 
 
 def load_npz(path: Path) -> dict | None:
