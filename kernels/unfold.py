@@ -150,12 +150,11 @@ def _excess(L: wp.float32, lo: wp.float32, hi: wp.float32):
     return L - wp.clamp(L, lo, hi)
 
 
-@wp.kernel
-def _project(X: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
-             lo: wp.array(dtype=wp.float32), hi: wp.array(dtype=wp.float32), w: wp.array(dtype=wp.float32),
-             omega: wp.float32, Y: wp.array(dtype=wp.vec3)):
-    # one Jacobi sweep with averaging: Y_i = X_i + omega * mean_k delta_k
-    i = wp.tid()
+@wp.func
+def _jacobi_point(X: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
+                  lo: wp.array(dtype=wp.float32), hi: wp.array(dtype=wp.float32), w: wp.array(dtype=wp.float32),
+                  omega: wp.float32, i: int):
+    # vertex i after one Jacobi sweep with averaging: X_i + omega * mean_k delta_k
     xi = X[i]
     acc = wp.vec3(0.0, 0.0, 0.0)
     k0 = rowptr[i]
@@ -167,7 +166,16 @@ def _project(X: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32), nbr: 
             acc = acc + (0.5 * w[k] * _excess(L, lo[k], hi[k]) / L) * d
     if k1 > k0:
         xi = xi + (omega / wp.float32(k1 - k0)) * acc
-    Y[i] = xi
+    return xi
+
+
+@wp.kernel
+def _project(X: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
+             lo: wp.array(dtype=wp.float32), hi: wp.array(dtype=wp.float32), w: wp.array(dtype=wp.float32),
+             omega: wp.float32, Y: wp.array(dtype=wp.vec3)):
+    # one Jacobi sweep with averaging: Y_i = X_i + omega * mean_k delta_k
+    i = wp.tid()
+    Y[i] = _jacobi_point(X, rowptr, nbr, lo, hi, w, omega, i)
 
 
 @wp.kernel
@@ -176,17 +184,7 @@ def _project_cheb(X: wp.array(dtype=wp.vec3), P: wp.array(dtype=wp.vec3), rowptr
                   w: wp.array(dtype=wp.float32), omega: wp.float32, wc: wp.float32, Y: wp.array(dtype=wp.vec3)):
     # one Jacobi sweep xhat of X, then Y_i = wc (xhat_i - P_i) + P_i (P: the positions before X)
     i = wp.tid()
-    xi = X[i]
-    acc = wp.vec3(0.0, 0.0, 0.0)
-    k0 = rowptr[i]
-    k1 = rowptr[i + 1]
-    for k in range(k0, k1):
-        d = X[nbr[k]] - xi
-        L = wp.length(d)
-        if L > 1.0e-20:
-            acc = acc + (0.5 * w[k] * _excess(L, lo[k], hi[k]) / L) * d
-    if k1 > k0:
-        xi = xi + (omega / wp.float32(k1 - k0)) * acc
+    xi = _jacobi_point(X, rowptr, nbr, lo, hi, w, omega, i)
     p = P[i]
     Y[i] = p + wc * (xi - p)
 

@@ -42,13 +42,11 @@ __kernel void ascent(__global const float *X, __global const float *c, __global 
 
 inline float excess(const float L, const float lo, const float hi) { return L - clamp(L, lo, hi); }
 
-__kernel void project(__global const float *X, __global const int *rowptr, __global const int *nbr,
-                      __global const float *lo, __global const float *hi, __global const float *w,
-                      const float omega, __global float *Y, const int n)
+inline float3 jacobi_point(__global const float *X, __global const int *rowptr, __global const int *nbr,
+                           __global const float *lo, __global const float *hi, __global const float *w,
+                           const float omega, const int i)
 {
-    // one Jacobi sweep with averaging: Y_i = X_i + omega * mean_k delta_k
-    const int i = get_global_id(0);
-    if (i >= n) return;
+    // vertex i after one Jacobi sweep with averaging: X_i + omega * mean_k delta_k
     float3 xi = vload3(i, X);
     float3 acc = (float3)(0.0f);
     const int k0 = rowptr[i], k1 = rowptr[i + 1];
@@ -58,7 +56,17 @@ __kernel void project(__global const float *X, __global const int *rowptr, __glo
         if (L > 1.0e-20f) acc += (0.5f * w[k] * excess(L, lo[k], hi[k]) / L) * d;
     }
     if (k1 > k0) xi += (omega / (float)(k1 - k0)) * acc;
-    vstore3(xi, i, Y);
+    return xi;
+}
+
+__kernel void project(__global const float *X, __global const int *rowptr, __global const int *nbr,
+                      __global const float *lo, __global const float *hi, __global const float *w,
+                      const float omega, __global float *Y, const int n)
+{
+    // one Jacobi sweep with averaging: Y_i = X_i + omega * mean_k delta_k
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    vstore3(jacobi_point(X, rowptr, nbr, lo, hi, w, omega, i), i, Y);
 }
 
 __kernel void project_cheb(__global const float *X, __global const float *P, __global const int *rowptr,
@@ -69,15 +77,7 @@ __kernel void project_cheb(__global const float *X, __global const float *P, __g
     // one Jacobi sweep xhat of X, then Y_i = wc (xhat_i - P_i) + P_i (P: the positions before X)
     const int i = get_global_id(0);
     if (i >= n) return;
-    float3 xi = vload3(i, X);
-    float3 acc = (float3)(0.0f);
-    const int k0 = rowptr[i], k1 = rowptr[i + 1];
-    for (int k = k0; k < k1; ++k) {
-        const float3 d = vload3(nbr[k], X) - xi;
-        const float L = sqrt(dot(d, d));
-        if (L > 1.0e-20f) acc += (0.5f * w[k] * excess(L, lo[k], hi[k]) / L) * d;
-    }
-    if (k1 > k0) xi += (omega / (float)(k1 - k0)) * acc;
+    const float3 xi = jacobi_point(X, rowptr, nbr, lo, hi, w, omega, i);
     const float3 p = vload3(i, P);
     vstore3(p + wc * (xi - p), i, Y);
 }
