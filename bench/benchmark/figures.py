@@ -329,10 +329,7 @@ def gallery(rows, path, *, col_labels=None, cell_px=160, device="cpu") -> Path:
     form's cell never depends on the other forms (each is scaled by its own
     bounding box), so cells can be compared for shape, not for size.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from tqdm.auto import tqdm
 
     labels, grid, col_labels = _check_gallery_args(rows, col_labels, cell_px)
@@ -394,6 +391,27 @@ def gallery(rows, path, *, col_labels=None, cell_px=160, device="cpu") -> Path:
     return path
 
 
+# ----------------------------------------------------------------------------- matplotlib
+
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save_figure(fig, path) -> Path:
+    """Lay out ``fig`` and write it to ``path`` as a PNG (parent folders created)."""
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=_DPI, format="png", bbox_inches="tight")
+    return path
+
+
 # ----------------------------------------------------------------------------- precision-recall
 
 _COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf",
@@ -449,10 +467,7 @@ def pr_plot(curves, path, *, title="") -> Path:
         No curves, an array of the wrong length, NaN, precision outside
         [0, 1], a negative sd.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     if not isinstance(curves, dict) or not curves:
         raise ValueError("pr_plot needs a non-empty dict {label: precision or (mean, sd)}")
@@ -475,13 +490,9 @@ def pr_plot(curves, path, *, title="") -> Path:
             ax.set_title(title)
         ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False,
                   ncol=1 if len(data) <= 20 else 2)
-        fig.tight_layout()
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=_DPI, format="png", bbox_inches="tight")
+        return _save_figure(fig, path)
     finally:
         plt.close(fig)
-    return path
 
 
 # ----------------------------------------------------------------------------- timing
@@ -521,10 +532,7 @@ def timing_plot(ours, paper, path, *, title="") -> Path:
     ValueError
         Both dicts empty, a non-positive time, ``lo > hi``.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     if not isinstance(ours, dict) or not isinstance(paper, dict):
         raise ValueError("timing_plot needs dicts: ours {label: seconds}, paper {label: (lo, hi)}")
@@ -586,13 +594,9 @@ def timing_plot(ours, paper, path, *, title="") -> Path:
         if title:
             ax.set_title(title)
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
-        fig.tight_layout()
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=_DPI, format="png", bbox_inches="tight")
+        return _save_figure(fig, path)
     finally:
         plt.close(fig)
-    return path
 
 
 # ----------------------------------------------------------------------------- command line
