@@ -138,8 +138,6 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
             Ds, computed, secs = distance_matrices(
                 fkey, cls, [forms[m][i] for i in ok], [info[m][i]["key"] for i in ok], seeds,
                 options=fw_options.get(fkey, {}), cache=cache, version=version, device=device, log=log)
-        except SystemExit:
-            raise
         except Exception as exc:  # a framework failing on a method's forms is recorded, never fatal
             import traceback
 
