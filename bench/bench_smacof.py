@@ -164,7 +164,7 @@ def main():
         sk_smacof, sk_version = None, None
         print("note: scikit-learn not installed: its columns are skipped")
     print(f"device {common.device_name(dev)}; warp {warp.__version__}; numpy {np.__version__}; "
-          f"sklearn {sk_version}; canonforms {common.code_version()}")
+          f"sklearn {sk_version}; canonforms {common.release_label()}")
     rows, notes = [], []
     it = args.iters
 
@@ -358,7 +358,7 @@ def main():
     stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
     meta = {"date": stamp, "device": dev.name, "host": common.cpu_model(),
             # the card by name: runs on two kinds of card must not be compared as one
-            "card": common.device_name(dev), "canonforms": common.code_version(),
+            "card": common.device_name(dev), "canonforms": common.release_label(),
             "warp": warp.__version__, "numpy": np.__version__, "sklearn": sk_version,
             "iters": it, "repeat": args.repeat, "notes": notes,
             # this project's CPU box is shared: the load says how far absolute times are inflated

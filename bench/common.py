@@ -34,7 +34,7 @@ HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 
 __all__ = ["HERE", "RESULTS", "PeakRSS", "Timing", "timed", "stats", "have", "cpu_model", "device_name",
-           "versions", "code_version", "icosphere", "bent_tube", "smacof_tube", "decimate", "fibonacci_sphere",
+           "versions", "release_label", "icosphere", "bent_tube", "smacof_tube", "decimate", "fibonacci_sphere",
            "bumps", "uv_sphere_mesh", "bumpy_torus"]
 
 
@@ -176,7 +176,7 @@ def device_name(device) -> str:
     return f"{d.name} ({cpu_model()}, Warp CPU: one thread a launch)"
 
 
-def code_version() -> str:
+def release_label() -> str:
     """``canonforms.__version__`` and, in a git checkout, the commit (``+dirty`` with local changes)."""
     import canonforms
 
@@ -194,7 +194,7 @@ def versions(*extra: str) -> dict:
     the CPU model and the core count."""
     from importlib import metadata
 
-    v = {"python": platform.python_version(), "numpy": np.__version__, "canonforms": code_version(),
+    v = {"python": platform.python_version(), "numpy": np.__version__, "canonforms": release_label(),
          "cpu": cpu_model(), "cpu_count": os.cpu_count(), "platform": platform.platform()}
     for dist in ("scipy", "warp-lang", "pyopencl", *extra):
         try:

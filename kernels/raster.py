@@ -72,6 +72,7 @@ import functools
 import numpy as np
 
 from .device import Device, opencl_context, opencl_program, resolve_device, warp
+from ._mesh_input import check_mesh
 
 __all__ = ["render_depth", "view_basis", "MAX_COORDINATE", "DEGENERATE_AREA_PX2"]
 
@@ -359,33 +360,6 @@ def view_basis(directions, up=None) -> np.ndarray:
     return np.stack([u, w, D], axis=1)
 
 
-def _check_mesh(V, F):
-    V = np.asarray(V)
-    if V.ndim != 2 or V.shape[1] != 3:
-        raise ValueError(f"V must be (n, 3), got shape {V.shape}")
-    if not np.issubdtype(V.dtype, np.floating) and not np.issubdtype(V.dtype, np.integer):
-        raise ValueError(f"V must be real numbers, got dtype {V.dtype}")
-    V = V.astype(np.float64)
-    if not np.all(np.isfinite(V)):
-        raise ValueError("V contains NaN or inf")
-    if V.size and np.abs(V).max() > MAX_COORDINATE:
-        raise ValueError(
-            f"V has a coordinate of magnitude {np.abs(V).max():.3g} > {MAX_COORDINATE:g};"
-            " normalise the mesh into the unit ball first"
-        )
-    F = np.asarray(F)
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise ValueError(f"F must be (m, 3), got shape {F.shape}")
-    if F.size and not np.issubdtype(F.dtype, np.integer):
-        raise ValueError(f"F must be integer vertex indices, got dtype {F.dtype}")
-    F = F.astype(np.int64)
-    if F.size and (F.min() < 0 or F.max() >= V.shape[0]):
-        raise ValueError(
-            f"F indexes vertices {int(F.min())}..{int(F.max())} but V has {V.shape[0]} rows"
-        )
-    return V, F
-
-
 def _check_resolution(resolution):
     if isinstance(resolution, (bool, np.bool_)) or not isinstance(resolution, (int, np.integer)):
         raise ValueError(f"resolution must be an int, got {resolution!r}")
@@ -438,7 +412,7 @@ def render_depth(V, F, directions, *, resolution=256, device=None, up=None, as_u
     faces : (k, resolution, resolution) int32, only with ``return_faces``
         Index into ``F`` of the triangle seen at each pixel, -1 for background.
     """
-    V, F = _check_mesh(V, F)
+    V, F = check_mesh(V, F, max_coordinate=MAX_COORDINATE)
     res = _check_resolution(resolution)
     B = view_basis(directions, up)
     dev = resolve_device(device)

@@ -112,6 +112,21 @@ def _sorted_frame(Q: wp.mat33d, ev: wp.vec3d):
     return e1, e2
 
 
+@wp.func
+def _cubic_form(u: wp.vec3d, txxx: wp.float64, txxy: wp.float64, txxz: wp.float64, txyy: wp.float64,
+                txyz: wp.float64, txzz: wp.float64, tyyy: wp.float64, tyyz: wp.float64, tyzz: wp.float64,
+                tzzz: wp.float64):
+    # sum_ijk T_ijk u_i u_j u_k of a symmetric third-order tensor given by its 10 distinct components
+    x = u[0]
+    y = u[1]
+    z = u[2]
+    three = wp.float64(3.0)
+    return (txxx * x * x * x + tyyy * y * y * y + tzzz * z * z * z
+            + three * (txxy * x * x * y + txxz * x * x * z + txyy * x * y * y + txzz * x * z * z
+                       + tyyz * y * y * z + tyzz * y * z * z)
+            + wp.float64(6.0) * txyz * x * y * z)
+
+
 @wp.kernel
 def _frame_kernel(
     I: wp.array(dtype=wp.float64),
@@ -121,8 +136,9 @@ def _frame_kernel(
     window: wp.float64,
     out: wp.array(dtype=wp.mat33d),
 ):
-    # one thread a keypoint: second moments of the box masses in the window, then the third-moment
-    # signs along the two leading axes (first moment where the third vanishes); e3 = e1 x e2
+    # one thread a keypoint, one pass over the window: first, second and third moments of the box
+    # masses (the third as its 10 distinct components), then the eigenframe of the second and the
+    # third-moment signs along its two leading axes (first moment where the third vanishes); e3 = e1 x e2
     t = wp.tid()
     kp = kps[t]
     sigma = kp[3]
@@ -134,6 +150,18 @@ def _frame_kernel(
     r2 = radius * radius
     M1 = wp.vec3d()
     M2 = wp.mat33d()
+    zero = wp.float64(0.0)
+    txxx = zero
+    txxy = zero
+    txxz = zero
+    txyy = zero
+    txyz = zero
+    txzz = zero
+    tyyy = zero
+    tyyz = zero
+    tyzz = zero
+    tzzz = zero
+    tn = zero
     for a in range(-radius, radius + 1):
         for b in range(-radius, radius + 1):
             for e in range(-radius, radius + 1):
@@ -143,25 +171,26 @@ def _frame_kernel(
                     gm = wp.exp(-wp.dot(d, d) * inv2w) * _box_f(I, n1, q - hv, q + hv)
                     M1 += gm * d
                     M2 += gm * wp.outer(d, d)
+                    x = d[0]
+                    y = d[1]
+                    z = d[2]
+                    txxx += gm * x * x * x
+                    txxy += gm * x * x * y
+                    txxz += gm * x * x * z
+                    txyy += gm * x * y * y
+                    txyz += gm * x * y * z
+                    txzz += gm * x * z * z
+                    tyyy += gm * y * y * y
+                    tyyz += gm * y * y * z
+                    tyzz += gm * y * z * z
+                    tzzz += gm * z * z * z
+                    tn += wp.abs(gm) * wp.pow(wp.length(d), wp.float64(3.0))
     Q = wp.mat33d()
     ev = wp.vec3d()
     wp.eig3(M2, Q, ev)
     e1, e2 = _sorted_frame(Q, ev)
-    t1 = wp.float64(0.0)
-    t2 = wp.float64(0.0)
-    tn = wp.float64(0.0)
-    for a in range(-radius, radius + 1):
-        for b in range(-radius, radius + 1):
-            for e in range(-radius, radius + 1):
-                if a * a + b * b + e * e <= r2:
-                    d = wp.vec3d(wp.float64(a), wp.float64(b), wp.float64(e))
-                    q = pc + sigma * d
-                    gm = wp.exp(-wp.dot(d, d) * inv2w) * _box_f(I, n1, q - hv, q + hv)
-                    u1 = wp.dot(d, e1)
-                    u2 = wp.dot(d, e2)
-                    t1 += gm * u1 * u1 * u1
-                    t2 += gm * u2 * u2 * u2
-                    tn += wp.abs(gm) * wp.pow(wp.length(d), wp.float64(3.0))
+    t1 = _cubic_form(e1, txxx, txxy, txxz, txyy, txyz, txzz, tyyy, tyyz, tyzz, tzzz)
+    t2 = _cubic_form(e2, txxx, txxy, txxz, txyy, txyz, txzz, tyyy, tyyz, tyzz, tzzz)
     tol = wp.float64(FRAME_SIGN_TOL) * tn
     s1 = t1
     if wp.abs(t1) <= tol:

@@ -47,6 +47,7 @@ import functools
 import numpy as np
 
 from .device import Device, opencl_context, opencl_program, resolve_device, warp
+from ._mesh_input import check_mesh
 
 __all__ = [
     "MAX_SUBDIVISION",
@@ -118,24 +119,7 @@ def _voxelize_kernel(
 # ----------------------------------------------------------------------------- validation
 
 def _check(V, F, resolution, density, extent):
-    V = np.asarray(V)
-    if V.ndim != 2 or V.shape[1] != 3:
-        raise ValueError(f"V must be (n, 3), got shape {V.shape}")
-    if V.dtype.kind not in "fiu":
-        raise ValueError(f"V must be numeric, got dtype {V.dtype}")
-    V = V.astype(np.float64)
-    if not np.all(np.isfinite(V)):
-        raise ValueError("V contains NaN or inf")
-    F = np.asarray(F)
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise ValueError(f"F must be (m, 3), got shape {F.shape}")
-    if F.size and not np.issubdtype(F.dtype, np.integer):
-        raise ValueError(f"F must be integer vertex indices, got dtype {F.dtype}")
-    F = F.astype(np.int64)
-    if F.shape[0] == 0:
-        raise ValueError("F is empty: a mesh needs at least one triangle")
-    if F.min() < 0 or F.max() >= V.shape[0]:
-        raise ValueError(f"F indexes vertices {int(F.min())}..{int(F.max())} but V has {V.shape[0]} rows")
+    V, F = check_mesh(V, F, allow_empty=False)
     if isinstance(resolution, (bool, np.bool_)) or not isinstance(resolution, (int, np.integer)):
         raise ValueError(f"resolution must be an int, got {resolution!r}")
     if not 2 <= int(resolution) <= MAX_RESOLUTION:

@@ -68,6 +68,13 @@ def test_failing_method_is_shown_not_fatal(reference):
     assert tab[("cmbof", "bench_flaky")]["failed_forms"] == "4"  # subject 1 of each of the 4 classes
     assert tab[("cmbof", "bench_flaky")]["n"] == "8"
     assert tab[("cmbof", "gps")]["failed_forms"] == "0" and tab[("cmbof", "gps")]["n"] == "12"
+    from canonforms.retrieval import read_cla, read_psb_matrix
+
+    dist = reference / "synthetic_full" / "distances"
+    ranked = read_cla(dist / "cmbof_bench_flaky.cla")  # the flaky matrix's own .cla: the 8 models it ranks
+    assert len(ranked) == 8 and not any("_s1_" in name for name, _ in ranked)
+    assert read_psb_matrix(dist / "cmbof_bench_flaky.psb").shape == (8, 8)
+    assert not (dist / "cmbof_gps.cla").exists()  # nothing failed: the data set's .cla is the one
     md = (reference / "synthetic_full" / "table_retrieval_cmbof.md").read_text()
     assert "| Broken (test) | failed:" in md
     t7 = {r["method"]: r for r in csv.DictReader(open(reference / "synthetic_full" / "timings.csv"))}
@@ -201,3 +208,38 @@ def test_folder_layouts(tmp_path):
         t7 = {r["method"]: r for r in csv.DictReader(open(out / sub / "timings.csv"))}
         assert t7["gps"]["models"] == "4" and t7["gps"]["failed"] == "0"
     assert "toscaset_tosca_full/table7_timing.md" in (out / "index.md").read_text()
+
+
+def test_bad_fw_options_refused_before_forms(tmp_path):
+    """A misspelt or reserved framework keyword stops the run at once, naming it; nothing is computed."""
+    from benchmark.frameworks import available_frameworks, check_options
+
+    fws = available_frameworks()
+    with pytest.raises(SystemExit, match="takes no 'n_wrods'"):
+        check_options(fws, {"cmbof": {"n_wrods": 40}})
+    with pytest.raises(SystemExit, match="may not set 'random_state'"):
+        check_options(fws, {"cmbof": {"random_state": 3}})
+    with pytest.raises(SystemExit, match="JSON object of objects"):
+        check_options(fws, {"cmbof": 40})
+    check_options(fws, json.loads(FW))
+    out = tmp_path / "bad"
+    argv = [a if a != FW else json.dumps({"cmbof": {"n_wrods": 40}}) for a in BASE]
+    with pytest.raises(SystemExit, match="n_wrods"):
+        main(argv + ["--methods", "gps", "--out", str(out)])
+    assert not (out / "cache").exists() or not any((out / "cache").rglob("*.npz"))
+
+
+def test_sweep_stale_tmp(tmp_path):
+    """A killed writer's old ``*.tmp`` goes at the next run; a young one (a live writer) stays."""
+    from benchmark.cache import Cache, atomic_savez
+
+    cache = Cache(tmp_path / "cache")
+    assert cache.sweep_stale() == 0  # no folder yet
+    kept = atomic_savez(cache.form_path("gps", "k1"), X=np.zeros(3))
+    old = cache.form_path("gps", "k2").with_suffix(".npz.123.tmp")
+    young = cache.form_path("gps", "k3").with_suffix(".npz.456.tmp")
+    old.write_bytes(b"half")
+    young.write_bytes(b"half")
+    os.utime(old, (time.time() - 7200, time.time() - 7200))
+    assert cache.sweep_stale(max_age_s=3600) == 1
+    assert not old.exists() and young.exists() and kept.exists()

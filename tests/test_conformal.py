@@ -108,7 +108,6 @@ def test_feature_points_on_the_star_tips():
 
 def test_local_maxima_ties_and_rings():
     # a triangle strip (faces k, k+1, k+2): vertex k's 1-ring is k-2 .. k+2
-    V = np.c_[np.arange(8), np.arange(8) % 2, np.zeros(8)].astype(float)
     F = np.array([[k, k + 1, k + 2] for k in range(6)])
     vals = np.array([0, 1, 5, 1, 0, 1, 2, 0.0])
     mx = local_maxima(vals, F, rings=1)

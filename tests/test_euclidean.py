@@ -87,7 +87,7 @@ def test_few_feature_points_still_give_a_form():
     pairs, delta, w = euclidean_pairs(Vs, Fs, idx, np.ones(len(Vs)), beta=1.0, normalised=True)
     assert len(pairs) == len(Fs) * 3 // 2
     st = []
-    X = euclidean_embedding(Mesh(Vs * 3.0, Fs), beta=1.0, normalised=False, device=DEV, stats=st)
+    euclidean_embedding(Mesh(Vs * 3.0, Fs), beta=1.0, normalised=False, device=DEV, stats=st)
     assert st[0]["features"] == round(np.sqrt(len(Vs)))
 
 

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from canonforms.canon import Mesh
 from canonforms.canon.meshops import icosphere
 from canonforms.canon.quality import edge_length_distortion, pose_residual
 from canonforms.canon.skeleton import curve_skeleton

@@ -22,11 +22,12 @@ import importlib
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["code_version", "form_key", "retrieval_key", "atomic_savez", "load_npz", "Cache"]
+__all__ = ["source_hash", "form_key", "retrieval_key", "atomic_savez", "load_npz", "Cache"]
 
 
 def _package_dir(folder: str) -> Path:
@@ -34,7 +35,7 @@ def _package_dir(folder: str) -> Path:
     return Path(mod.__file__).resolve().parent
 
 
-def code_version(folders=("canon", "kernels")) -> str:
+def source_hash(folders=("canon", "kernels")) -> str:
     """Hash of the library sources under ``folders``: a code change invalidates cached results."""
     h = hashlib.sha1()
     for folder in folders:
@@ -105,6 +106,22 @@ class Cache:
 
     def __init__(self, root):
         self.root = Path(root)
+
+    def sweep_stale(self, max_age_s: float = 3600.0) -> int:
+        """Delete ``*.tmp`` files a killed writer left, if older than ``max_age_s``; their count.
+
+        Younger ones may belong to a writer still running (another worker or run
+        sharing the folder), so they stay; no reader ever opens a ``*.tmp``.
+        """
+        now, n = time.time(), 0
+        for p in self.root.rglob("*.tmp") if self.root.is_dir() else ():
+            try:
+                if now - p.stat().st_mtime > max_age_s:
+                    p.unlink()
+                    n += 1
+            except FileNotFoundError:  # its writer finished or another sweep took it
+                pass
+        return n
 
     def form_path(self, method: str, key: str) -> Path:
         return self.root / "forms" / method / f"{key}.npz"

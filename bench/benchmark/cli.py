@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .cache import Cache, code_version
+from .cache import Cache, source_hash
 from .data import load, parse_specs, stratified_limit
 from .forms import PROTOCOLS, compute_forms, form_specs, gather_forms
-from .frameworks import available_frameworks, run_retrieval
+from .frameworks import available_frameworks, check_options, run_retrieval
 from .index import write_index
 from .plugins import load_plugins
 from .tables import side_by_side, timing_rows, write_tables
@@ -116,15 +116,14 @@ def _host_info(device):
     return cpu_model(), device_name(device)
 
 
-def _gallery_rows(ds, methods, forms, labels_of, max_cols=8):
+def _gallery_rows(ds, methods, forms, labels_of):
+    """One column a class (its first model), one row a method."""
     labels = np.asarray(ds.labels)
     cols, seen = [], set()
     for i, lab in enumerate(labels):
         if lab not in seen:
             seen.add(lab)
             cols.append(i)
-        if len(cols) == max_cols:
-            break
     rows = [(labels_of[m], [forms[m][i] for i in cols]) for m in methods]
     return rows, [str(labels[i]) for i in cols]
 
@@ -153,6 +152,7 @@ def main(argv=None) -> int:
         if missing:
             raise SystemExit(f"framework(s) {missing} not available; available: {', '.join(fw_all) or 'none'}")
         frameworks = {f: fw_all[f] for f in want}
+    check_options(frameworks, args.fw_options)
     specs_ds = parse_specs(args.dataset, variant=args.variant, layout=args.layout)
     protocols = list(PROTOCOLS) if args.protocol == "both" else [args.protocol]
     size = None
@@ -171,8 +171,11 @@ def main(argv=None) -> int:
 
     log(f"--- run {_dt.datetime.now().isoformat(timespec='seconds')}: {' '.join(sys.argv[1:] if argv is None else argv)}")
     cache = Cache(out / "cache")
-    v_forms = code_version(("canon", "kernels"))
-    v_ret = code_version(("retrieval", "kernels"))
+    stale = cache.sweep_stale()
+    if stale:
+        log(f"removed {stale} stale *.tmp file(s) a killed run left in {cache.root}")
+    v_forms = source_hash(("canon", "kernels"))
+    v_ret = source_hash(("retrieval", "kernels"))
     cpu, dev_name = _host_info(args.device)
     from . import figures
     import warp
@@ -285,7 +288,8 @@ def _write_figures(figures, dout, ds, methods, forms, info, results, frameworks,
         files["Seconds per model (plot)"] = "timing.png"
     if args.gallery:
         rows, cols = _gallery_rows(ds, methods, forms, labels_of)
-        _try(log, "gallery", lambda: figures.gallery(rows, dout / "gallery.png", col_labels=cols,
+        cell = max(96, min(160, 2400 // max(len(cols), 1)))  # every class, about 2,400 pixels wide at most
+        _try(log, "gallery", lambda: figures.gallery(rows, dout / "gallery.png", col_labels=cols, cell_px=cell,
                                                      device=args.device))
         files["Canonical-form gallery (Fig. 6)"] = "gallery.png"
     return files

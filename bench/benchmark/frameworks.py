@@ -12,13 +12,14 @@ keys, code version) with an atomic write; a rerun only evaluates.
 
 from __future__ import annotations
 
+import inspect
 import time
 
 import numpy as np
 
 from .cache import Cache, atomic_savez, load_npz, retrieval_key
 
-__all__ = ["available_frameworks", "consecutive_runs", "distance_matrices", "SeedResults"]
+__all__ = ["available_frameworks", "check_options", "consecutive_runs", "distance_matrices", "SeedResults"]
 
 METRICS = ("nn", "ft", "st", "e", "dcg")
 
@@ -33,6 +34,38 @@ def available_frameworks() -> dict:
     if hasattr(R, "SpatialPyramid3D"):
         fw["3dsp"] = ("3DSP", R.SpatialPyramid3D)
     return fw
+
+
+#: keywords the benchmark itself passes to every framework
+RESERVED = ("random_state", "n_codebooks", "device", "progress")
+
+
+def check_options(frameworks: dict, fw_options) -> None:
+    """Refuse ``--fw-options`` the frameworks would reject, before any form is computed.
+
+    ``fw_options`` maps a framework key to its keywords; a key not among
+    ``frameworks`` (``{key: (label, class)}``), a keyword the benchmark sets
+    itself, or one the framework's constructor does not take is a
+    ``SystemExit`` that names it and the accepted ones.
+    """
+    if not isinstance(fw_options, dict) or not all(isinstance(v, dict) for v in fw_options.values()):
+        raise SystemExit(f"--fw-options must be a JSON object of objects, like {{\"3dsp\": {{\"resolution\": 256}}}};"
+                         f" got {fw_options!r}")
+    for fkey, options in fw_options.items():
+        if fkey not in frameworks:
+            continue  # options of a framework not run (or not installed) are kept for the record only
+        cls = frameworks[fkey][1]
+        for bad in RESERVED:
+            if bad in options:
+                raise SystemExit(f"--fw-options for {fkey} may not set {bad!r}: the benchmark sets it (use --seeds)")
+        params = inspect.signature(cls).parameters
+        if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+            continue
+        unknown = sorted(set(options) - set(params))
+        if unknown:
+            ok = ", ".join(k for k in params if k not in RESERVED)
+            raise SystemExit(f"--fw-options for {fkey}: {cls.__name__} takes no {', '.join(map(repr, unknown))};"
+                             f" it takes {ok}")
 
 
 def consecutive_runs(seeds) -> list:
@@ -52,9 +85,7 @@ def distance_matrices(fkey: str, cls, forms, form_keys, seeds, *, options: dict,
 
     Raises whatever the framework raises (the caller records it as a failure).
     """
-    for bad in ("random_state", "n_codebooks", "device", "progress"):
-        if bad in options:
-            raise SystemExit(f"--fw-options for {fkey} may not set {bad!r}: the benchmark sets it (use --seeds)")
+    check_options({fkey: (fkey, cls)}, {fkey: options})
     keys = {s: retrieval_key(fkey, options, s, form_keys, version) for s in seeds}
     out, missing = {}, []
     for s in seeds:
@@ -114,11 +145,13 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
 
     ``results[(fkey, method)]`` is a :class:`SeedResults`; ``failures`` lists
     ``(framework label, method, message)`` for framework errors.  Missing
-    forms are left out of the ranking (logged, counted in the tables).
+    forms are left out of the ranking (logged, counted in the tables); the
+    ``psb_dir`` matrix of such a method then comes with its own ``.cla`` of the
+    models it ranks.
     """
     from tqdm import tqdm
 
-    from canonforms.retrieval import evaluate, pose_confusion, write_psb_matrix
+    from canonforms.retrieval import evaluate, pose_confusion, write_cla, write_psb_matrix
 
     results, failures = {}, []
     pairs = [(f, m) for f in frameworks for m in methods]
@@ -156,6 +189,8 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
         if psb_dir is not None:
             psb_dir.mkdir(parents=True, exist_ok=True)
             write_psb_matrix(psb_dir / f"{fkey}_{m}.psb", Ds[seeds[0]])
+            if n_fail:  # the matrix ranks only the forms that exist: its own .cla lists them, in its order
+                write_cla(psb_dir / f"{fkey}_{m}.cla", [ds.meshes[i].name for i in ok], list(labels))
         log(f"{flabel:7s} {m:22s} " + " ".join(f"{k.upper()} {r.mean(k):.2f}+-{r.sd(k):.2f}" for k in METRICS)
             + (f"  ({secs:.1f} s for seed(s) {computed})" if computed else "  (cached)"))
     return results, failures
