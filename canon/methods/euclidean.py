@@ -30,7 +30,7 @@ Choices where the paper leaves a gap (documented, deterministic):
   residual between two poses of one subject) but stretches the edges.  The
   default of each row is the best CM-BOF FT / DCG of the search over 3
   codebook seeds where it beats the others by more than their spread, else
-  the previous default: ``BETA_RANDOM = 30`` (grid 3, 10, 30),
+  the previous default: ``BETA_RANDOM = 30`` (grid 3, 10, 30, 100, 300),
   ``BETA_NORMALISED = 300`` (grid 100, 300, 1000: 1000 within the spread,
   kept; the normalised row divides the edge weights by the number of edges,
   hence the larger value).
