@@ -79,6 +79,40 @@ def _lookup(method: str) -> MethodInfo:
         ) from None
 
 
+#: components of fewer vertices than this have no canonical form: the methods leave them as they are
+MIN_COMPONENT_VERTICES = 4
+
+
+def _shaped_vertices(mesh: Mesh, method: str) -> np.ndarray:
+    """``(n,) bool``: the vertices in connected pieces of at least ``MIN_COMPONENT_VERTICES`` vertices.
+
+    The others (in no face, or in a piece too small to have a shape) are
+    not computed on and keep their input positions.  A mesh with no such
+    piece (an unwelded triangle soup) would come back unchanged, a silent
+    non-answer, so it is refused; a mesh where most vertices lie outside
+    them gets a warning for the same reason.
+    """
+    from .meshops import connected_components
+
+    n_comp, label = connected_components(mesh)
+    sizes = np.bincount(label[label >= 0], minlength=n_comp)
+    small = sizes < MIN_COMPONENT_VERTICES
+    name = mesh.name or "mesh"
+    hint = ("weld coincident vertices first (canonforms.canon.meshops.merge_duplicate_vertices, or"
+            " load_mesh(path, merge_vertices=True), as an STL file needs)")
+    if n_comp == 0 or small.all():
+        raise ValueError(f"{method}: {name} is {n_comp} piece(s) of at most {int(sizes.max())} vertices (an"
+                         f" unwelded triangle soup?): no piece has a shape to canonicalise; {hint}")
+    loose = int(sizes[small].sum())
+    if loose > 0.5 * mesh.n_vertices:
+        import warnings
+
+        warnings.warn(f"{method}: {loose} of {mesh.n_vertices} vertices of {name} lie in {int(small.sum())}"
+                      f" piece(s) of fewer than {MIN_COMPONENT_VERTICES} vertices, which keep their input"
+                      f" positions; {hint}", stacklevel=3)
+    return (label >= 0) & ~small[np.maximum(label, 0)]
+
+
 def canonical_form(mesh: Mesh, method: str, *, device=None, **params) -> Mesh:
     """Compute the canonical form of ``mesh`` with a registered method.
 
@@ -97,6 +131,21 @@ def canonical_form(mesh: Mesh, method: str, *, device=None, **params) -> Mesh:
     Mesh
         Same faces, canonical vertex positions; ``metadata["canonical_form"]``
         holds the method name and the full parameter set used.
+
+    Raises
+    ------
+    ValueError
+        The mesh has no non-degenerate face, or no connected piece of at
+        least ``MIN_COMPONENT_VERTICES`` vertices (an unwelded soup).
+    NonManifoldError
+        A method that needs an edge-manifold mesh got one that is not.
+
+    Notes
+    -----
+    Vertices in no face, and pieces of fewer than ``MIN_COMPONENT_VERTICES``
+    vertices, are left out of the computation and keep their input
+    positions; every method embeds each remaining connected piece on its own
+    (see the method's docstring for how the pieces are placed).
     """
     if not isinstance(mesh, Mesh):
         raise TypeError(f"canonical_form needs a canonforms Mesh, got {type(mesh).__name__}")
@@ -128,11 +177,26 @@ def canonical_form(mesh: Mesh, method: str, *, device=None, **params) -> Mesh:
                 f"{method}: {mesh.name or 'mesh'} has no non-degenerate face (zero surface area);"
                 " nothing to canonicalise"
             )
+        keep = _shaped_vertices(mesh, method)
     full = dict(info.defaults)
     full.update(params)
+    if method != "original" and mesh.n_faces and not keep.all():
+        # vertices in no face or in too small a piece: the method sees the mesh without them, and
+        # they keep their input positions
+        from .meshops import remove_unreferenced
+
+        inner = remove_unreferenced(Mesh(mesh.vertices, mesh.faces[keep[mesh.faces[:, 0]]], mesh.name))
+        X = mesh.vertices.copy()
+        X[keep] = _run(info, method, inner, device, params)
+    else:
+        X = _run(info, method, mesh, device, params)
+    return mesh.with_vertices(X, canonical_form={"method": method, "params": full})
+
+
+def _run(info, method: str, mesh: Mesh, device, params) -> np.ndarray:
     X = np.asarray(info.func(mesh, device=device, **params), dtype=np.float64)
     if X.shape != (mesh.n_vertices, 3):
         raise RuntimeError(f"{method} returned shape {X.shape}, expected ({mesh.n_vertices}, 3)")
     if not np.all(np.isfinite(X)):
         raise RuntimeError(f"{method} produced non-finite coordinates on {mesh.name or 'mesh'}")
-    return mesh.with_vertices(X, canonical_form={"method": method, "params": full})
+    return X

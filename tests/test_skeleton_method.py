@@ -7,6 +7,7 @@ import pytest
 
 from canonforms.canon import METHODS, Mesh, canonical_form
 from canonforms.canon.meshops import icosphere
+from canonforms.canon.skeleton import curve_skeleton
 from canonforms.canon.quality import edge_length_distortion, laplacian_detail_error, pose_residual
 from canonforms.retrieval.synthetic import generate_model
 
@@ -82,8 +83,8 @@ def test_disconnected_mesh_gives_a_finite_form():
 
 def test_bad_input():
     V, F = icosphere(1)
-    with pytest.raises(ValueError, match="no face"):
-        canonical_form(Mesh(np.vstack([V, [[4.0, 0, 0]]]), F), "skeleton", device=HOST)
+    with pytest.raises(ValueError, match="no face"):  # curve_skeleton itself; canonical_form strips such vertices
+        curve_skeleton(Mesh(np.vstack([V, [[4.0, 0, 0]]]), F))
     with pytest.raises(ValueError, match="simplify_to"):
         canonical_form(Mesh(V, F), "skeleton", device=HOST, simplify_to=1)
     with pytest.raises(ValueError, match="smacof_init"):

@@ -114,11 +114,29 @@ def test_best_rotations_match_svd(rng):
 
 
 @pytest.mark.parametrize("method", ["yusuf", "liu"])
-def test_disconnected_mesh_raises(method):
+def test_disconnected_mesh_per_component(method):
+    # the registered row unfolds each component on its own and moves it rigidly onto its input place;
+    # the bare *_form (one connected edge graph) refuses a disconnected one
     from canonforms.canon import Mesh
     from canonforms.canon.meshops import icosphere
+    from canonforms.canon.methods.liu import liu_form
+    from canonforms.canon.methods.yusuf import yusuf_form
+    from canonforms.canon.procrustes import procrustes
 
-    V, F = icosphere(1)
-    two = Mesh(np.vstack([V, V + 3.0]), np.vstack([F, F + len(V)]))
+    form = {"yusuf": yusuf_form, "liu": liu_form}[method]
+    V, F = icosphere(2)
+    V = V * [1.5, 1.0, 0.6]
+    far = np.array([4.0, 0.0, 0.0])
+    two = Mesh(np.vstack([V, V + far, [[0.0, 9.0, 0.0]]]), np.vstack([F, F + len(V)]))  # + a vertex in no face
     with pytest.raises(ValueError, match="disconnected"):
-        canonical_form(two, method, device=DEV)
+        form(two.vertices, two.faces, device=DEV)
+    X = canonical_form(two, method, device=DEV).vertices
+    n = len(V)
+    alone = form(V, F, device=DEV)[0]
+    for part, offset in ((slice(0, n), 0.0), (slice(n, 2 * n), far)):
+        Xp = X[part]
+        # the component's own form, rigidly placed: same shape to rounding, near its input place
+        T = procrustes(Xp, alone)
+        assert np.abs(T.apply(alone) - Xp).max() < 1e-5 * np.abs(alone).max()  # float32 kernel rounding
+        assert np.linalg.norm(Xp.mean(0) - (V + offset).mean(0)) < 0.1
+    np.testing.assert_array_equal(X[-1], [0.0, 9.0, 0.0])  # the loose vertex stays where it was

@@ -75,18 +75,22 @@ def aligned_embedding(V: np.ndarray, F: np.ndarray, X: np.ndarray) -> np.ndarray
     return best
 
 
-def per_component(mesh: Mesh, form, min_vertices: int = 4) -> np.ndarray:
+def per_component(mesh: Mesh, form, min_vertices: int = 4, *, align: bool = False) -> np.ndarray:
     """Run ``form(V, F) -> (n_c, 3)`` on each connected component of ``mesh`` and gather the results.
 
     Geodesics between components are infinite, so one embedding of the whole
     mesh would rest on an arbitrary fill value; instead each component gets
     its own canonical form, aligned onto its own place in the input (every
     ``form`` here ends with a rigid fit onto its input), which keeps the
-    input's arrangement of the pieces.  Components of fewer than
-    ``min_vertices`` vertices, and vertices in no face, keep their input
-    positions.
+    input's arrangement of the pieces.  ``align=True`` is for a ``form``
+    that does not: each component's form is then moved by the rigid motion
+    (Kabsch, no reflection) that best carries it onto its input vertices;
+    a connected mesh's form is returned as ``form`` gives it.  Components of
+    fewer than ``min_vertices`` vertices, and vertices in no face, keep
+    their input positions.
     """
     from ..meshops import connected_components
+    from ..procrustes import procrustes
 
     V, F = mesh.vertices, mesh.faces
     n_comp, label = connected_components(mesh)
@@ -100,7 +104,8 @@ def per_component(mesh: Mesh, form, min_vertices: int = 4) -> np.ndarray:
             continue
         remap = np.full(len(V), -1, dtype=np.int64)
         remap[vc] = np.arange(vc.size)
-        X[vc] = form(V[vc], remap[F[face_comp == c]])
+        Xc = form(V[vc], remap[F[face_comp == c]])
+        X[vc] = procrustes(V[vc], Xc).apply(Xc) if align else Xc
     return X
 
 

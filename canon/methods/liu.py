@@ -50,11 +50,12 @@ not on every edge, for the rigidity reason of :mod:`canonforms.canon.unfold`.  T
 projection of a high-dimensional solution to 3-D.
 
 Departures from the paper, all stated: coordinates instead of an SDP; the
-2-ring lower bounds; ``kappa`` is an untuned default (``alpha`` was searched,
-see :func:`liu`).  Needs no
-geodesics; no random numbers (deterministic).  A mesh whose edge graph is
-disconnected raises ``ValueError`` (the spread would separate the components
-without bound).
+2-ring lower bounds; ``kappa`` and ``alpha`` are not the paper's (it has no
+such stage) but were searched on the built-in data set (see :func:`liu`).  Needs no
+geodesics; no random numbers (deterministic).  :func:`liu_form` refuses a
+mesh whose edge graph is disconnected (``ValueError``: the spread would
+separate the components without bound); the registered ``liu`` unfolds such
+a mesh one connected component at a time.
 """
 
 from __future__ import annotations
@@ -128,6 +129,10 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
     kappa : float
         Spread weight of the large-scale stage, as a fraction of the smallest
         non-zero eigenvalue of its system (default 0.3; in ``[0, 1)``).
+        Searched on the built-in data set (0.1, 0.3, 0.6, 0.9; docs/perf_unfold.md):
+        0.3 has the best CM-BOF FT / DCG beyond their spread over 3 codebook
+        seeds; a larger kappa unfolds a little more and stretches more edges,
+        and near 1 the limbs are blown apart.
     two_ring : bool
         Add the 2-ring lower-bound constraints (default True).
     global_iterations : int
@@ -148,8 +153,17 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
         Gram-matrix regularisation of the LLE weights, relative to its trace (default 1e-3).
     tuning : UnfoldTuning, optional
         Non-algorithmic kernel knobs.
+
+    A disconnected mesh is unfolded one connected component at a time, each
+    form moved rigidly onto its component's place in the input
+    (:func:`canonforms.canon.methods.constrained_mds.per_component`); pieces
+    of fewer than 4 vertices and vertices in no face stay where they are.
     """
-    X, _ = liu_form(mesh.vertices, mesh.faces, alpha=alpha, kappa=kappa, two_ring=two_ring,
-                    global_iterations=global_iterations, iterations=iterations, eta=eta, settle=settle,
-                    tol=tol, max_polish=max_polish, lle_reg=lle_reg, device=device, tuning=tuning)
-    return X
+    from .constrained_mds import per_component
+
+    def form(V, F):
+        return liu_form(V, F, alpha=alpha, kappa=kappa, two_ring=two_ring, global_iterations=global_iterations,
+                        iterations=iterations, eta=eta, settle=settle, tol=tol, max_polish=max_polish,
+                        lle_reg=lle_reg, device=device, tuning=tuning)[0]
+
+    return per_component(mesh, form, align=True)

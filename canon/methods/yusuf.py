@@ -40,10 +40,11 @@ not on every edge: a closed surface is generically rigid (Gluck 1975), so
 an unfolded pose has no exact-length surface near it and the polish ends in
 a least-squares state with a few edges at several per cent
 (``info.violation``; the spread of the large-scale stage, ``kappa``, sets
-how far).  Works on any mesh whose edge graph is
-connected (non-manifold and non-watertight input included: the energy is a
-sum over edges); a disconnected mesh raises ``ValueError``.  No random
-numbers: deterministic.
+how far).  Works on any mesh (non-manifold and non-watertight input
+included: the energy is a sum over edges); :func:`yusuf_form` needs a
+connected edge graph (else ``ValueError``), and the registered ``yusuf``
+unfolds a disconnected mesh one component at a time.  No random numbers:
+deterministic.
 """
 
 from __future__ import annotations
@@ -131,7 +132,17 @@ def yusuf(mesh: Mesh, *, volume: str = "auto", kappa: float = 0.6, global_iterat
         As in :func:`canonforms.canon.methods.liu.liu` (defaults 0, 0.01,
         200 sweeps, 1e-2 and 1,000 sweeps per 2,000 vertices).
     tuning : UnfoldTuning, optional
+
+    A disconnected mesh is unfolded one connected component at a time, each
+    form moved rigidly onto its component's place in the input
+    (:func:`canonforms.canon.methods.constrained_mds.per_component`); pieces
+    of fewer than 4 vertices and vertices in no face stay where they are.
     """
-    X, _ = yusuf_form(mesh.vertices, mesh.faces, volume=volume, kappa=kappa, global_iterations=global_iterations, bending=bending,
-                      iterations=iterations, eta=eta, settle=settle, tol=tol, max_polish=max_polish, device=device, tuning=tuning)
-    return X
+    from .constrained_mds import per_component
+
+    def form(V, F):
+        return yusuf_form(V, F, volume=volume, kappa=kappa, global_iterations=global_iterations, bending=bending,
+                          iterations=iterations, eta=eta, settle=settle, tol=tol, max_polish=max_polish,
+                          device=device, tuning=tuning)[0]
+
+    return per_component(mesh, form, align=True)
