@@ -68,7 +68,7 @@ for s in "$@"; do
              tests/test_conformal.py tests/test_unfold.py tests/test_unfold_methods.py tests/test_fit.py \
              tests/test_arap.py tests/test_segmentation.py tests/test_constrained_lian.py tests/test_skeleton.py \
              tests/test_skeleton_deform.py tests/test_skeleton_method.py tests/test_voxel.py tests/test_surf3d.py \
-             tests/test_spatial_pyramid.py tests/test_order_free.py tests/test_tet.py tests/test_figures.py 2>&1 | tee "$OUT/tests_rows_cuda.log" | tail -25 ;;
+             tests/test_spatial_pyramid.py tests/test_order_free.py tests/test_tet.py tests/test_figures.py tests/test_messy_meshes.py 2>&1 | tee "$OUT/tests_rows_cuda.log" | tail -25 ;;
     euclidean|unfold|skeleton|constrained_lian|spatial_pyramid)
            PYTHONPATH=$SITE timeout 120 python3 "$BENCH/bench_$s.py" --device cuda --quick 2>&1 \
              | tee "$OUT/$s.log" | tail -12 ;;
