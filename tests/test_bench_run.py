@@ -243,3 +243,12 @@ def test_sweep_stale_tmp(tmp_path):
     os.utime(old, (time.time() - 7200, time.time() - 7200))
     assert cache.sweep_stale(max_age_s=3600) == 1
     assert not old.exists() and young.exists() and kept.exists()
+
+
+def test_fw_options_laid_over_defaults():
+    from benchmark.cli import DEFAULT_FW_OPTIONS, _with_defaults
+
+    got = _with_defaults({"3dsp": {"resolution": 256}, "cmbof": {"n_words": 40}})
+    assert got["3dsp"] == {**DEFAULT_FW_OPTIONS["3dsp"], "resolution": 256}
+    assert got["cmbof"] == {"n_words": 40}
+    assert _with_defaults({}) == DEFAULT_FW_OPTIONS and _with_defaults({}) is not DEFAULT_FW_OPTIONS

@@ -23,9 +23,12 @@ from .tables import side_by_side, timing_rows, write_tables
 
 ROOT = Path(__file__).resolve().parents[2]
 
-#: framework keywords of the default run: 3DSP on a 128^3 grid (the library's and the paper's
-#: default is 256^3, eight times the voxels; pass --fw-options '{"3dsp": {"resolution": 256}}')
-DEFAULT_FW_OPTIONS = {"3dsp": {"resolution": 128}}
+#: framework keywords of the default run, under any --fw-options given: 3DSP on a 96^3 grid with a
+#: one-voxel first-octave lattice (the library's and the paper's layout is 256^3 with a two-voxel
+#: lattice; pass --fw-options '{"3dsp": {"resolution": 256, "base_step": 2}}').  Measured on the
+#: built-in set (docs/perf_spatial_pyramid.md): FT 0.44 on the originals and 0.34 on classic MDS
+#: forms against 0.48 and 0.23 at 256^3 / 2, in a fifth of the CPU time.
+DEFAULT_FW_OPTIONS = {"3dsp": {"resolution": 96, "base_step": 1}}
 
 #: codebook seeds of the default run (see --seeds)
 DEFAULT_SEEDS = "0,1,2"
@@ -74,8 +77,9 @@ def parse_args(argv=None):
                    help="comma-separated: cmbof,3dsp, 'all' (those available) or 'none' (forms and Table 7 only)")
     p.add_argument("--fw-options", type=json.loads, default=DEFAULT_FW_OPTIONS,
                    help='JSON keywords per framework, e.g. \'{"3dsp": {"resolution": 256}, "cmbof": {"n_words": 500}}\''
-                        f' (default {json.dumps(DEFAULT_FW_OPTIONS)}: a 128^3 3DSP grid keeps the default run'
-                        ' within 30 minutes on a 2-core CPU; the paper used 256^3)')
+                        f', laid over the defaults {json.dumps(DEFAULT_FW_OPTIONS)} (a 96^3 3DSP grid, one-voxel'
+                        ' lattice: the default run stays within 30 minutes on a 2-core CPU; the paper used 256^3'
+                        ' with a two-voxel lattice)')
     p.add_argument("--seeds", default=DEFAULT_SEEDS,
                    help=f"codebook seeds, comma-separated (default {DEFAULT_SEEDS}): the tables give mean"
                         " ± sd over them, the CSV/JSON every seed's figures")
@@ -95,6 +99,16 @@ def parse_args(argv=None):
                    help="skip the PNGs (gallery, precision-recall and timing plots)")
     p.add_argument("--no-gallery", dest="gallery", action="store_false", help="skip the gallery only")
     return p.parse_args(argv)
+
+
+def _with_defaults(fw_options):
+    """``--fw-options`` laid over :data:`DEFAULT_FW_OPTIONS`, framework by framework."""
+    if not isinstance(fw_options, dict):
+        return fw_options  # check_options says what is wrong
+    out = {k: dict(v) for k, v in DEFAULT_FW_OPTIONS.items()}
+    for k, v in fw_options.items():
+        out[k] = {**out.get(k, {}), **v} if isinstance(v, dict) else v
+    return out
 
 
 def _seeds(text) -> list:
@@ -152,6 +166,7 @@ def main(argv=None) -> int:
         if missing:
             raise SystemExit(f"framework(s) {missing} not available; available: {', '.join(fw_all) or 'none'}")
         frameworks = {f: fw_all[f] for f in want}
+    args.fw_options = _with_defaults(args.fw_options)
     check_options(frameworks, args.fw_options)
     specs_ds = parse_specs(args.dataset, variant=args.variant, layout=args.layout)
     protocols = list(PROTOCOLS) if args.protocol == "both" else [args.protocol]

@@ -1,0 +1,33 @@
+"""3D spatial pyramids on the built-in set over grids and first-octave lattice steps.
+
+    python bench/tune_spatial_pyramid.py original,classic_mds 128:2,128:1,96:1,64:1
+
+For every row (registry key, or ``original``) and ``resolution:base_step``:
+``SpatialPyramid3D(resolution, base_step, n_codebooks=3)`` on the forms of the
+68 meshes of ``synthetic`` (device cpu), NN / FT / ST / DCG as mean +- sd over
+codebook seeds 0-2, the median keypoint count a shape and the wall seconds of
+the framework (forms excluded).  Prints one line a configuration.
+"""
+import sys
+import time
+
+import numpy as np
+from canonforms.canon import canonical_form
+from canonforms.retrieval import load_dataset, evaluate
+from canonforms.retrieval.spatial_pyramid import SpatialPyramid3D
+ds = load_dataset("synthetic")
+labels = np.asarray(ds.labels)
+if len(sys.argv) != 3:
+    raise SystemExit(__doc__)
+rows = sys.argv[1].split(",")
+configs = [tuple(int(x) for x in c.split(":")) for c in sys.argv[2].split(",")]  # res:step
+for meth in rows:
+    forms = ds.meshes if meth == "original" else [canonical_form(m, meth, device="cpu") for m in ds.meshes]
+    for res, step in configs:
+        t0 = time.time()
+        sp = SpatialPyramid3D(resolution=res, base_step=step, n_codebooks=3, device="cpu", progress=False, random_state=0)
+        sp.distance_matrix(forms)
+        sc = [evaluate(D, labels) for D in sp.distance_matrices_]
+        kp = np.median([len(f.points) for f in sp.features_])
+        out = {k: (float(np.mean([getattr(s, k) for s in sc])), float(np.std([getattr(s, k) for s in sc]))) for k in ("nn", "ft", "st", "dcg")}
+        print(meth, res, step, "kp", kp, " ".join(f"{k} {m:.3f}+-{s:.3f}" for k, (m, s) in out.items()), "%.0fs" % (time.time() - t0), flush=True)
