@@ -252,3 +252,24 @@ def test_fw_options_laid_over_defaults():
     assert got["3dsp"] == {**DEFAULT_FW_OPTIONS["3dsp"], "resolution": 256}
     assert got["cmbof"] == {"n_words": 40}
     assert _with_defaults({}) == DEFAULT_FW_OPTIONS and _with_defaults({}) is not DEFAULT_FW_OPTIONS
+
+
+def test_form_versions_follow_each_methods_sources():
+    """A method's cache key hashes its own import closure: editing one row's code keeps the others' forms."""
+    from benchmark.cache import form_versions, method_sources
+
+    import canonforms.canon.methods.yusuf as yusuf_mod
+    from canonforms.canon import METHODS
+
+    names = {m: {p.name for p in method_sources(m)} for m in ("gps", "yusuf", "classic_mds")}
+    for m, files in names.items():
+        assert "registry.py" in files and "forms.py" in files, m
+    assert Path(yusuf_mod.__file__).resolve() in method_sources("yusuf")
+    assert "unfold.cl" in names["yusuf"] and "unfold_global.py" in names["yusuf"]  # kernels and .cl reached
+    assert "yusuf.py" not in names["gps"] and "unfold.py" not in names["gps"] and "smacof" not in str(
+        method_sources("gps"))
+    assert "mds.py" in names["classic_mds"] and "yusuf.py" not in names["classic_mds"]
+    v = form_versions(["gps", "yusuf"])
+    assert set(v) == {"gps", "yusuf"} and v["gps"] != v["yusuf"] and v == form_versions(["gps", "yusuf"])
+    if "bench_flaky" in METHODS:  # the plugin (loaded by other tests here): its own file counts
+        assert any(p.name == "bench_plugin.py" for p in method_sources("bench_flaky"))

@@ -7,8 +7,9 @@ run leaves either a whole result or none, and a rerun skips whatever exists.
 Keys are SHA-1 hashes of JSON blobs:
 
 * a form: the mesh fingerprint (vertices + faces), the method, its
-  parameters (the protocol's simplification included) and the code version
-  (a hash of the ``canon`` and ``kernels`` sources);
+  parameters (the protocol's simplification included) and the method's code
+  version (:func:`form_versions`: a hash of the sources its module imports,
+  transitively, so editing one row recomputes that row's forms only);
 * a retrieval result: the framework, its options, the codebook seed, the
   code version of ``retrieval`` and ``kernels``, and the keys of the forms
   it ranks (so a different subset of models, e.g. ``--limit``, is a
@@ -17,8 +18,10 @@ Keys are SHA-1 hashes of JSON blobs:
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib
+import importlib.util
 import json
 import os
 import tempfile
@@ -27,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["source_hash", "form_key", "retrieval_key", "atomic_savez", "load_npz", "Cache"]
+__all__ = ["source_hash", "method_sources", "form_versions", "form_key", "retrieval_key", "atomic_savez", "load_npz", "Cache"]
 
 
 def _package_dir(folder: str) -> Path:
@@ -45,6 +48,82 @@ def source_hash(folders=("canon", "kernels")) -> str:
                 h.update(f"{folder}/{p.relative_to(base)}".encode())
                 h.update(p.read_bytes())
     return h.hexdigest()[:12]
+
+
+def _module_file(name: str):
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError, AttributeError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    return Path(spec.origin).resolve()
+
+
+def _imported_names(path: Path, modname: str) -> set:
+    """Every module an ``import`` anywhere in the file may name (top level and inside functions)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    pkg = modname if path.name == "__init__.py" else modname.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = pkg.split(".")
+                parts = parts[: len(parts) - node.level + 1]
+                mod = ".".join(parts + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.add(mod)
+            out.update(f"{mod}.{a.name}" for a in node.names)  # "from pkg import submodule"
+    return out
+
+
+def method_sources(method: str) -> list:
+    """The source files a registered method's forms can depend on, sorted.
+
+    The method's own module and, transitively, every ``canonforms`` module
+    any of them imports (at the top or inside a function: the import
+    statements are read, not executed), plus ``canon/registry.py`` (the
+    ``canonical_form`` wrapper), this benchmark's ``forms.py`` (the job that
+    runs it) and, when the closure reaches ``canonforms.kernels``, every
+    OpenCL source (``kernels/cl``).  A package's ``__init__`` counts only when
+    it is imported itself.  Modules outside ``canonforms`` other than the
+    method's own (a plugin) are not followed: an installed dependency's
+    version is not part of the key.
+    """
+    from canonforms.canon import METHODS
+
+    root = METHODS[method].func.__module__
+    seen, todo = {}, [root]
+    while todo:
+        name = todo.pop()
+        if name in seen or not (name == root or name.startswith("canonforms.")):
+            continue
+        path = _module_file(name)
+        if path is None:
+            continue
+        seen[name] = path
+        todo.extend(_imported_names(path, name) - set(seen))
+    files = set(seen.values()) | {_module_file("canonforms.canon.registry"), Path(__file__).with_name("forms.py")}
+    if any(n.startswith("canonforms.kernels") for n in seen):
+        cl = _package_dir("kernels") / "cl"
+        files.update(p for p in cl.rglob("*") if p.suffix in (".cl", ".h"))
+    return sorted(p.resolve() for p in files)
+
+
+def form_versions(methods) -> dict:
+    """``{method: hash}`` of :func:`method_sources`: an edit invalidates only the forms of the methods
+    whose sources it touches."""
+    out = {}
+    for m in methods:
+        h = hashlib.sha1()
+        for p in method_sources(m):
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+        out[m] = h.hexdigest()[:12]
+    return out
 
 
 def _hash(blob: dict) -> str:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cache import Cache, source_hash
+from .cache import Cache, form_versions, source_hash
 from .data import load, parse_specs, stratified_limit
 from .forms import PROTOCOLS, compute_forms, form_specs, gather_forms
 from .frameworks import available_frameworks, check_options, run_retrieval
@@ -189,7 +189,7 @@ def main(argv=None) -> int:
     stale = cache.sweep_stale()
     if stale:
         log(f"removed {stale} stale *.tmp file(s) a killed run left in {cache.root}")
-    v_forms = source_hash(("canon", "kernels"))
+    v_forms = form_versions(methods)  # a method's forms are recomputed only when its own sources change
     v_ret = source_hash(("retrieval", "kernels"))
     cpu, dev_name = _host_info(args.device)
     from . import figures
@@ -244,7 +244,8 @@ def main(argv=None) -> int:
                 "scheduler": args.scheduler, "seeds": ",".join(map(str, seeds)),
                 "fw_options": json.dumps(args.fw_options), "limit": args.limit,
                 "python": sys.version.split()[0], "numpy": np.__version__, "warp": warp.__version__,
-                "canonforms": canonforms.__version__, "code_version": f"forms {v_forms}, retrieval {v_ret}",
+                "canonforms": canonforms.__version__, "code_version": (f"retrieval {v_ret}; forms (per method) "
+                                                                 + ", ".join(f"{m} {h}" for m, h in v_forms.items())),
                 "reuse_geodesics": args.reuse_geodesics, "plugins": ",".join(args.plugin) or None,
                 "forms": f"{counts['cached']} cached, {counts['computed']} computed ({counts['failed']} failed)",
                 "forms_seconds": round(t_forms, 1), "retrieval_seconds": round(t_ret, 1),

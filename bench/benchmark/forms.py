@@ -205,7 +205,13 @@ def _is_gpu(device) -> bool:
     return bool(device) and str(device).startswith("cuda")
 
 
-def compute_forms(meshes, specs: dict, *, cache: Cache, version: str, device: str, jobs: int = 1,
+def _version_of(version, method: str) -> str:
+    """``version`` is one code version for every method, or ``{method: version}``
+    (:func:`cache.form_versions`)."""
+    return version[method] if isinstance(version, dict) else version
+
+
+def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jobs: int = 1,
                   scheduler: str | None = None, reuse_geodesics: bool = False, retry_failed: bool = False,
                   progress: bool = True, log=print, desc: str = "canonical forms", plugins=()) -> dict:
     """Compute every missing (mesh, method) form into ``cache``.  Returns counts.
@@ -221,7 +227,7 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version: str, device: st
     cached = 0
     for i, mesh in enumerate(meshes):
         for m in methods:
-            key = form_key(mesh.fingerprint, m, specs[m].key_params(mesh.n_vertices), version)
+            key = form_key(mesh.fingerprint, m, specs[m].key_params(mesh.n_vertices), _version_of(version, m))
             keys[(i, m)] = key
             path = cache.form_path(m, key)
             if path.is_file():
@@ -262,7 +268,7 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version: str, device: st
     return counts
 
 
-def gather_forms(meshes, specs: dict, *, cache: Cache, version: str):
+def gather_forms(meshes, specs: dict, *, cache: Cache, version):
     """``forms[m]``: list of Mesh (None where failed or missing), ``info[m]``: per-mesh dicts.
 
     ``info[m][i]`` is ``{"seconds", "n_used", "status", "message", "key"}``.
@@ -271,7 +277,7 @@ def gather_forms(meshes, specs: dict, *, cache: Cache, version: str):
     for m, spec in specs.items():
         fs, inf = [], []
         for mesh in meshes:
-            key = form_key(mesh.fingerprint, m, spec.key_params(mesh.n_vertices), version)
+            key = form_key(mesh.fingerprint, m, spec.key_params(mesh.n_vertices), _version_of(version, m))
             z = load_npz(cache.form_path(m, key))
             if z is None:
                 fs.append(None)

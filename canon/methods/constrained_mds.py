@@ -24,7 +24,7 @@ and keeps the surface's local shape.  Here:
    positions, the targets reached in ``n_steps`` stages.
 
 A disconnected mesh is processed one connected component at a time
-(:func:`per_component`).
+(:func:`canonforms.canon.methods.components.per_component`).
 
 How it departs from the paper: the paper's regulariser is volumetric
 (registration of a tetrahedralisation); this row uses the surface ARAP
@@ -40,8 +40,9 @@ import numpy as np
 
 from ..mesh import Mesh
 from ..registry import register
+from .components import per_component
 
-__all__ = ["constrained_mds", "aligned_embedding", "per_component"]
+__all__ = ["constrained_mds", "aligned_embedding"]
 
 
 def aligned_embedding(V: np.ndarray, F: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -73,40 +74,6 @@ def aligned_embedding(V: np.ndarray, F: np.ndarray, X: np.ndarray) -> np.ndarray
         if r < best_r:
             best, best_r = Y, r
     return best
-
-
-def per_component(mesh: Mesh, form, min_vertices: int = 4, *, align: bool = False) -> np.ndarray:
-    """Run ``form(V, F) -> (n_c, 3)`` on each connected component of ``mesh`` and gather the results.
-
-    Geodesics between components are infinite, so one embedding of the whole
-    mesh would rest on an arbitrary fill value; instead each component gets
-    its own canonical form, aligned onto its own place in the input (every
-    ``form`` here ends with a rigid fit onto its input), which keeps the
-    input's arrangement of the pieces.  ``align=True`` is for a ``form``
-    that does not: each component's form is then moved by the rigid motion
-    (Kabsch, no reflection) that best carries it onto its input vertices;
-    a connected mesh's form is returned as ``form`` gives it.  Components of
-    fewer than ``min_vertices`` vertices, and vertices in no face, keep
-    their input positions.
-    """
-    from ..meshops import connected_components
-    from ..procrustes import procrustes
-
-    V, F = mesh.vertices, mesh.faces
-    n_comp, label = connected_components(mesh)
-    if n_comp == 1 and np.all(label == 0):
-        return form(V, F)
-    X = V.copy()
-    face_comp = label[F[:, 0]]
-    for c in range(n_comp):
-        vc = np.flatnonzero(label == c)
-        if vc.size < min_vertices:
-            continue
-        remap = np.full(len(V), -1, dtype=np.int64)
-        remap[vc] = np.arange(vc.size)
-        Xc = form(V[vc], remap[F[face_comp == c]])
-        X[vc] = procrustes(V[vc], Xc).apply(Xc) if align else Xc
-    return X
 
 
 def _check_positive_int(name, val, lo=1):

@@ -26,7 +26,7 @@ joined.  Here:
    position; the seam bands are free and ARAP closes them.
 
 A disconnected mesh is processed one connected component at a time
-(:func:`canonforms.canon.methods.constrained_mds.per_component`).
+(:func:`canonforms.canon.methods.components.per_component`).
 
 How it departs from the paper: the segmentation and the joining step are
 this library's own choices (Lai's random walks on the original mesh, the
@@ -117,7 +117,8 @@ def lian(mesh: Mesh, *, device=None, guide_vertices=2000, n_seeds: int = 24, min
     from ..procrustes import procrustes
     from ..registry import canonical_form
     from ..segmentation import random_walk_segmentation
-    from .constrained_mds import _check_positive_int, aligned_embedding, per_component
+    from .components import per_component
+    from .constrained_mds import _check_positive_int, aligned_embedding
 
     if guide_vertices is not None:
         _check_positive_int("guide_vertices", guide_vertices, 4)

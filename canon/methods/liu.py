@@ -156,10 +156,10 @@ def liu(mesh: Mesh, *, alpha: float = 1.0, kappa: float = 0.3, two_ring: bool = 
 
     A disconnected mesh is unfolded one connected component at a time, each
     form moved rigidly onto its component's place in the input
-    (:func:`canonforms.canon.methods.constrained_mds.per_component`); pieces
+    (:func:`canonforms.canon.methods.components.per_component`); pieces
     of fewer than 4 vertices and vertices in no face stay where they are.
     """
-    from .constrained_mds import per_component
+    from .components import per_component
 
     def form(V, F):
         return liu_form(V, F, alpha=alpha, kappa=kappa, two_ring=two_ring, global_iterations=global_iterations,

@@ -135,10 +135,10 @@ def yusuf(mesh: Mesh, *, volume: str = "auto", kappa: float = 0.6, global_iterat
 
     A disconnected mesh is unfolded one connected component at a time, each
     form moved rigidly onto its component's place in the input
-    (:func:`canonforms.canon.methods.constrained_mds.per_component`); pieces
+    (:func:`canonforms.canon.methods.components.per_component`); pieces
     of fewer than 4 vertices and vertices in no face stay where they are.
     """
-    from .constrained_mds import per_component
+    from .components import per_component
 
     def form(V, F):
         return yusuf_form(V, F, volume=volume, kappa=kappa, global_iterations=global_iterations, bending=bending,
