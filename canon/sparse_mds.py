@@ -35,8 +35,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components as _graph_components
 
 from .conformal import spd_factor
-from ..kernels.sparse_smacof import SPARSE_SMACOF_DEFAULT, PairCSR, SparseGuttmanOperator, SparseSmacofTuning
-from ..kernels.sparse_smacof import check_points
+from ..kernels.sparse_pairs import SPARSE_SMACOF_DEFAULT, PairCSR, SparseSmacofTuning, check_points
 
 __all__ = ["LaplacianSolver", "SparseSmacofResult", "sparse_smacof", "sparse_guttman_step", "weight_laplacian"]
 
@@ -149,6 +148,8 @@ def sparse_guttman_step(pairs, delta, weights, X, *, device=None, tuning: Sparse
     """
     X = _check_start(X, len(np.asarray(X)))
     csr = PairCSR(pairs, delta, weights, len(X))
+    from ..kernels.sparse_smacof import SparseGuttmanOperator  # loads the device runtime
+
     op = SparseGuttmanOperator(csr, device=device, tuning=tuning)
     BX, s = op.apply(X)
     return LaplacianSolver(csr).solve(BX), s
@@ -198,6 +199,8 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
     X = _check_start(X0, len(np.asarray(X0)))
     n = len(X)
     csr = PairCSR(pairs, delta, weights, n)
+    from ..kernels.sparse_smacof import SparseGuttmanOperator  # loads the device runtime
+
     op = SparseGuttmanOperator(csr, device=device, tuning=tuning)
     if solver == "auto":
         solver = "cg" if op.device.is_warp and not op.device.is_cpu else "factor"

@@ -65,3 +65,15 @@ def test_opencl_program_defines(tmp_path):
     prg.fill(q, (7,), None, buf)
     cl.enqueue_copy(q, out, buf)
     assert np.all(out == 2.5)
+
+
+def test_importing_canon_and_retrieval_loads_no_device_runtime():
+    """docs/architecture.md: only kernels/ imports warp or pyopencl, lazily, so the library imports cheaply."""
+    import subprocess
+    import sys
+
+    code = ("import sys, canonforms.canon, canonforms.retrieval; "
+            "print(sorted(m for m in ('warp', 'pyopencl') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout

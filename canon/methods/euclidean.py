@@ -53,7 +53,7 @@ import time
 
 import numpy as np
 
-from ...kernels.sparse_smacof import SPARSE_SMACOF_DEFAULT
+from ...kernels.sparse_pairs import SPARSE_SMACOF_DEFAULT
 from ..conformal import angle_defect, conformal_factor, local_maxima, normalise_factor
 from ..mesh import Mesh, unique_edges
 from ..meshops import connected_components
