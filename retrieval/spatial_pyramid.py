@@ -84,9 +84,16 @@ class SpatialPyramid3D:
     levels : int
         Pyramid depth ``L`` (levels ``0..L``; default 2: 1, 8 and 64 cells).
     params : Surf3DParams
-        Detector and descriptor settings (default: 256^3 grid, three octaves).
+        Detector and descriptor settings (default: Knopp et al.'s layout, a
+        256^3 grid, three octaves, a two-voxel first-octave lattice).
     resolution, base_step : int, optional
         Shortcuts overriding ``params.resolution`` and ``params.base_step``.
+        The smallest filter is 9 voxels at any grid, so a coarser grid
+        detects coarser structure; a one-voxel lattice holds more keypoints.
+        Smooth canonical forms give few keypoints at 256^3 / 2 (a median of
+        29 a classic-MDS form of the built-in set); ``resolution=96,
+        base_step=1``, the benchmark's default, gives 38 and ranks them
+        better (docs/perf_spatial_pyramid.md).
     orientation : bool, optional
         Shortcut overriding ``params.orientation``: describe each keypoint in
         its local frame (rotation-invariant descriptors) instead of the axes
