@@ -113,18 +113,9 @@ def _sorted_frame(Q: wp.mat33d, ev: wp.vec3d):
 
 
 @wp.func
-def _cubic_form(u: wp.vec3d, txxx: wp.float64, txxy: wp.float64, txxz: wp.float64, txyy: wp.float64,
-                txyz: wp.float64, txzz: wp.float64, tyyy: wp.float64, tyyz: wp.float64, tyzz: wp.float64,
-                tzzz: wp.float64):
-    # sum_ijk T_ijk u_i u_j u_k of a symmetric third-order tensor given by its 10 distinct components
-    x = u[0]
-    y = u[1]
-    z = u[2]
-    three = wp.float64(3.0)
-    return (txxx * x * x * x + tyyy * y * y * y + tzzz * z * z * z
-            + three * (txxy * x * x * y + txxz * x * x * z + txyy * x * y * y + txzz * x * z * z
-                       + tyyz * y * y * z + tyzz * y * z * z)
-            + wp.float64(6.0) * txyz * x * y * z)
+def _cubic_form(u: wp.vec3d, T0: wp.mat33d, T1: wp.mat33d, T2: wp.mat33d):
+    # sum_ijk T_ijk u_i u_j u_k of the third-moment tensor stored as its slices T_i = T[i, :, :]
+    return u[0] * wp.dot(u, T0 @ u) + u[1] * wp.dot(u, T1 @ u) + u[2] * wp.dot(u, T2 @ u)
 
 
 @wp.kernel
@@ -137,7 +128,7 @@ def _frame_kernel(
     out: wp.array(dtype=wp.mat33d),
 ):
     # one thread a keypoint, one pass over the window: first, second and third moments of the box
-    # masses (the third as its 10 distinct components), then the eigenframe of the second and the
+    # masses (the third as its three slices), then the eigenframe of the second and the
     # third-moment signs along its two leading axes (first moment where the third vanishes); e3 = e1 x e2
     t = wp.tid()
     kp = kps[t]
@@ -150,18 +141,10 @@ def _frame_kernel(
     r2 = radius * radius
     M1 = wp.vec3d()
     M2 = wp.mat33d()
-    zero = wp.float64(0.0)
-    txxx = zero
-    txxy = zero
-    txxz = zero
-    txyy = zero
-    txyz = zero
-    txzz = zero
-    tyyy = zero
-    tyyz = zero
-    tyzz = zero
-    tzzz = zero
-    tn = zero
+    T0 = wp.mat33d()
+    T1 = wp.mat33d()
+    T2 = wp.mat33d()
+    tn = wp.float64(0.0)
     for a in range(-radius, radius + 1):
         for b in range(-radius, radius + 1):
             for e in range(-radius, radius + 1):
@@ -170,27 +153,18 @@ def _frame_kernel(
                     q = pc + sigma * d
                     gm = wp.exp(-wp.dot(d, d) * inv2w) * _box_f(I, n1, q - hv, q + hv)
                     M1 += gm * d
-                    M2 += gm * wp.outer(d, d)
-                    x = d[0]
-                    y = d[1]
-                    z = d[2]
-                    txxx += gm * x * x * x
-                    txxy += gm * x * x * y
-                    txxz += gm * x * x * z
-                    txyy += gm * x * y * y
-                    txyz += gm * x * y * z
-                    txzz += gm * x * z * z
-                    tyyy += gm * y * y * y
-                    tyyz += gm * y * y * z
-                    tyzz += gm * y * z * z
-                    tzzz += gm * z * z * z
+                    dd = gm * wp.outer(d, d)
+                    M2 += dd
+                    T0 += d[0] * dd
+                    T1 += d[1] * dd
+                    T2 += d[2] * dd
                     tn += wp.abs(gm) * wp.pow(wp.length(d), wp.float64(3.0))
     Q = wp.mat33d()
     ev = wp.vec3d()
     wp.eig3(M2, Q, ev)
     e1, e2 = _sorted_frame(Q, ev)
-    t1 = _cubic_form(e1, txxx, txxy, txxz, txyy, txyz, txzz, tyyy, tyyz, tyzz, tzzz)
-    t2 = _cubic_form(e2, txxx, txxy, txxz, txyy, txyz, txzz, tyyy, tyyz, tyzz, tzzz)
+    t1 = _cubic_form(e1, T0, T1, T2)
+    t2 = _cubic_form(e2, T0, T1, T2)
     tol = wp.float64(FRAME_SIGN_TOL) * tn
     s1 = t1
     if wp.abs(t1) <= tol:
