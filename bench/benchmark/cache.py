@@ -19,6 +19,7 @@ Keys are SHA-1 hashes of JSON blobs:
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -50,6 +51,7 @@ def source_hash(folders=("canon", "kernels")) -> str:
     return h.hexdigest()[:12]
 
 
+@functools.lru_cache(maxsize=None)
 def _module_file(name: str):
     try:
         spec = importlib.util.find_spec(name)
@@ -60,8 +62,11 @@ def _module_file(name: str):
     return Path(spec.origin).resolve()
 
 
-def _imported_names(path: Path, modname: str) -> set:
-    """Every module an ``import`` anywhere in the file may name (top level and inside functions)."""
+@functools.lru_cache(maxsize=None)
+def _imported_names(path: Path, modname: str) -> frozenset:
+    """Every module an ``import`` anywhere in the file may name (top level and inside functions).
+
+    Cached: the methods' closures share most of their modules, and each file is parsed once a run."""
     tree = ast.parse(path.read_text(), filename=str(path))
     pkg = modname if path.name == "__init__.py" else modname.rpartition(".")[0]
     out = set()
@@ -77,7 +82,7 @@ def _imported_names(path: Path, modname: str) -> set:
                 mod = node.module or ""
             out.add(mod)
             out.update(f"{mod}.{a.name}" for a in node.names)  # "from pkg import submodule"
-    return out
+    return frozenset(out)
 
 
 def method_sources(method: str) -> list:
