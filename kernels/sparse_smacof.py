@@ -62,8 +62,6 @@ wp.set_module_options({"enable_backward": False})
 __all__ = ["SparseSmacofTuning", "SPARSE_SMACOF_DEFAULT", "PairCSR", "SparseGuttmanOperator"]
 
 
-
-
 # ----------------------------------------------------------------------------- kernels
 
 

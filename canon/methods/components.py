@@ -21,10 +21,11 @@ def per_component(mesh: Mesh, form, min_vertices: int = 4, *, align: bool = Fals
     mesh would rest on an arbitrary fill value; instead each component gets
     its own canonical form, aligned onto its own place in the input (the
     guided forms of constrained MDS and Lian end with a rigid fit onto their
-    input), which keeps the input's arrangement of the pieces.  ``align=True`` is for a ``form``
-    that does not: each component's form is then moved by the rigid motion
-    (Kabsch, no reflection) that best carries it onto its input vertices;
-    a connected mesh's form is returned as ``form`` gives it.  Components of
+    input), which keeps the input's arrangement of the pieces.
+    ``align=True`` is for a ``form`` that does not: each component's form is
+    then moved by the rigid motion (Kabsch, no reflection) that best carries
+    it onto its input vertices; a connected mesh's form is returned as
+    ``form`` gives it.  Components of
     fewer than ``min_vertices`` vertices, and vertices in no face, keep
     their input positions.
     """
