@@ -14,8 +14,6 @@ _only = [b.strip() for b in os.environ.get("CANONFORMS_TEST_BACKENDS", "").split
 BACKENDS = [b for b in available_backends() if not _only or b in _only]
 
 
-
-
 def _warp_cpu_compiles() -> bool:
     """Whether this Warp can build CPU kernels (the GPU box's Warp ships without its CPU compiler)."""
     import warp as wp

@@ -7,6 +7,7 @@
 #   tests       the kernel and device tests on CUDA alone (CANONFORMS_TEST_BACKENDS=cuda:0: nothing
 #               compiles a Warp CPU kernel, which the GPU machine's Warp cannot)
 #   tests_all   the whole suite on CUDA alone (longer)
+#   (the three test sections run on XDIST pytest-xdist workers, default 8, when the site has xdist)
 #   geodesics   all-pairs geodesics at n = 10k (bench_geodesics.py, default schedule, kernel alone
 #               and through the API)
 #   smacof      LS-MDS 100 iterations at n = 15k and accelerated MDS (10 / 20 landmarks) at n = 10k
@@ -29,6 +30,11 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 SITE=${SITE:-/tmp/site}; BENCH=${BENCH:-bench}; TAG=${TAG:-new}
 OLD_SITE=${OLD_SITE:-/tmp/site_old}; OLD_BENCH=${OLD_BENCH:-.old/bench}
 export PYTHONUNBUFFERED=1 CANONFORMS_WARP_CACHE=/tmp/warpcache
+# the test sections spread over XDIST pytest-xdist workers (one GPU, one CUDA context each; Warp's
+# kernel compilation is per process and CPU-bound, so the workers compile in parallel) when the
+# site has pytest-xdist (.whl/ carries it); XDIST=0 runs them in one process
+XDIST=${XDIST:-8}
+NPAR=""; if [ "$XDIST" != 0 ] && PYTHONPATH=$SITE python3 -c "import xdist" 2>/dev/null; then NPAR="-n $XDIST"; fi
 
 geodesics() {  # $1 site, $2 bench folder, $3 tag
   PYTHONPATH=$1 timeout 150 python3 "$2/bench_geodesics.py" --device cuda --sizes 10000 --repeat 3 --no-peers \
@@ -49,12 +55,12 @@ for s in "$@"; do
   echo "=== $s $(date +%T)"
   case $s in
     tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 270 \
-             python3 -m pytest -q -p no:cacheprovider tests/test_geodesics.py tests/test_sampling.py \
+             python3 -m pytest -q $NPAR -p no:cacheprovider tests/test_geodesics.py tests/test_sampling.py \
              tests/test_smacof.py tests/test_mds.py tests/test_dense.py tests/test_variants.py tests/test_device.py \
              tests/test_raster.py tests/test_clockmatch.py tests/test_pose_kernel.py tests/test_heat.py \
              tests/test_cmbof.py tests/test_fullres_tiles.py tests/test_memory.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
     tests_all) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 550 \
-             python3 -m pytest -q -p no:cacheprovider tests 2>&1 | tee "$OUT/tests_all_cuda.log" | tail -25 ;;
+             python3 -m pytest -q $NPAR -p no:cacheprovider tests 2>&1 | tee "$OUT/tests_all_cuda.log" | tail -25 ;;
     geodesics) geodesics "$SITE" "$BENCH" "$TAG" ;;
     smacof) smacof "$SITE" "$BENCH" "$TAG" ;;
     cmbof) cmbof "$SITE" "$BENCH" "$TAG" ;;
@@ -64,7 +70,7 @@ for s in "$@"; do
         echo "--- $fam new"; $fam "$SITE" "$BENCH" "$TAG"
       done ;;
     rows_tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 270 \
-             python3 -m pytest -q -p no:cacheprovider tests/test_sparse_smacof.py tests/test_euclidean.py \
+             python3 -m pytest -q $NPAR -p no:cacheprovider tests/test_sparse_smacof.py tests/test_euclidean.py \
              tests/test_conformal.py tests/test_unfold.py tests/test_unfold_methods.py tests/test_fit.py \
              tests/test_arap.py tests/test_segmentation.py tests/test_constrained_lian.py tests/test_skeleton.py \
              tests/test_skeleton_deform.py tests/test_skeleton_method.py tests/test_voxel.py tests/test_surf3d.py \
