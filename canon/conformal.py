@@ -30,8 +30,11 @@ reads ``L phi = K - K_T``.  ``phi`` is then largest on protrusions (limb and
 finger tips, where the curvature is concentrated) and constant on a round
 sphere.  The right-hand side sums to zero on every component, so the singular
 system is consistent: one vertex a component is pinned (``phi = 0``), the rest
-is solved by a sparse LU (``scipy.sparse.linalg.splu``), and ``phi`` is shifted
-to zero area-weighted mean on each component.  :func:`normalise_factor` maps
+is solved -- on the host by a sparse LU (``scipy.sparse.linalg.splu``, exact to
+rounding), or on a Warp device by Jacobi-preconditioned conjugate gradient
+(:func:`canonforms.kernels.sparse_solve.spd_cg`, relative residual ``1e-10``;
+the default on CUDA, so a full-resolution form needs no host factorisation) --
+and ``phi`` is shifted to zero area-weighted mean on each component.  :func:`normalise_factor` maps
 ``phi`` affinely onto ``[0, 1]`` (min-max over the whole mesh), the
 "normalised conformal factor" of Pickup et al.
 
@@ -44,6 +47,8 @@ maximum, not none.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 import scipy.sparse as sp
@@ -136,7 +141,7 @@ def _components(F: np.ndarray, n: int) -> tuple[int, np.ndarray]:
     return _graph_components(A, directed=False)
 
 
-def conformal_factor(V, F, *, K=None) -> np.ndarray:
+def conformal_factor(V, F, *, K=None, solver: str = "auto", device=None, rtol: float = 1e-10) -> np.ndarray:
     """The conformal factor ``phi (n,)`` of Ben-Chen & Gotsman (2008); see the module docstring.
 
     Parameters
@@ -145,20 +150,33 @@ def conformal_factor(V, F, *, K=None) -> np.ndarray:
     F : (m, 3) array_like of int
     K : (n,) array_like, optional
         The angle defect of ``(V, F)`` if already computed (:func:`angle_defect`).
+    solver : {"auto", "factor", "cg"}
+        ``"factor"``: host sparse LU.  ``"cg"``: Jacobi-preconditioned CG on
+        the Warp device ``device`` to relative residual ``rtol``; where it
+        does not get there within ``n`` iterations the host LU is used
+        instead, with a warning.  ``"auto"``: ``"cg"`` on CUDA devices,
+        ``"factor"`` elsewhere.
+    device : None or str
+        Where ``"cg"`` runs (and what ``"auto"`` looks at).
+    rtol : float
+        CG's relative residual ``|L_r phi_r - rhs_r| / |rhs_r|``.
 
     Returns
     -------
     phi : (n,) float64
         Zero area-weighted mean on every connected component; 0 on vertices
         in no face.  Residual ``|L phi - (K - K_T)|`` at the level of the
-        sparse LU's rounding.
+        sparse LU's rounding (``"factor"``), or ``rtol`` relative (``"cg"``).
 
     Raises
     ------
     ValueError
         No faces, NaN/inf coordinates, or a component of zero area (every
-        face degenerate): the target curvature ``K_T`` is undefined there.
+        face degenerate): the target curvature ``K_T`` is undefined there;
+        an unknown ``solver``, or ``"cg"`` on an OpenCL device.
     """
+    if solver not in ("auto", "factor", "cg"):
+        raise ValueError(f"solver must be 'auto', 'factor' or 'cg', got {solver!r}")
     V, F = _faces_of(V, F)
     n = len(V)
     if K is None:
@@ -185,8 +203,7 @@ def conformal_factor(V, F, *, K=None) -> np.ndarray:
     keep = np.flatnonzero(~pin)
     phi = np.zeros(n)
     if len(keep):
-        Lr = L[keep][:, keep].tocsc()
-        phi[keep] = spd_factor(Lr).solve(rhs[keep])
+        phi[keep] = _solve_pinned(L[keep][:, keep], rhs[keep], solver, device, rtol)
     # zero area-weighted mean on every component
     mean = np.bincount(lab, weights=area * phi, minlength=n_comp) / safe_area
     phi -= mean[lab]
@@ -194,6 +211,24 @@ def conformal_factor(V, F, *, K=None) -> np.ndarray:
     if not np.all(np.isfinite(phi)):
         raise ValueError("the conformal-factor solve produced NaN/inf (degenerate Laplacian)")
     return phi
+
+
+def _solve_pinned(Lr, rhs, solver, device, rtol):
+    """``Lr x = rhs`` for the pinned (positive-definite) Laplacian: host LU or device CG (see conformal_factor)."""
+    if solver != "factor":
+        from ..kernels.device import resolve_device
+
+        dev = resolve_device(device)
+        if solver == "cg" or dev.is_cuda:
+            from ..kernels.sparse_solve import spd_cg
+
+            res = spd_cg(Lr, rhs, device=dev.name, rtol=rtol)
+            if res.converged:
+                return res.x
+            warnings.warn(f"conformal factor: CG stopped at relative residual {res.residual:.1e} after "
+                          f"{res.iterations} iterations (rtol {rtol:.0e}); solved by the host LU instead",
+                          RuntimeWarning, stacklevel=3)
+    return spd_factor(Lr.tocsc()).solve(rhs)
 
 
 def normalise_factor(phi) -> np.ndarray:

@@ -70,7 +70,7 @@ for s in "$@"; do
         echo "--- $fam new"; $fam "$SITE" "$BENCH" "$TAG"
       done ;;
     rows_tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 270 \
-             python3 -m pytest -q $NPAR -p no:cacheprovider tests/test_sparse_smacof.py tests/test_euclidean.py \
+             python3 -m pytest -q $NPAR -p no:cacheprovider tests/test_sparse_smacof.py tests/test_sparse_solve.py tests/test_euclidean.py \
              tests/test_conformal.py tests/test_unfold.py tests/test_unfold_methods.py tests/test_fit.py \
              tests/test_arap.py tests/test_segmentation.py tests/test_constrained_lian.py tests/test_skeleton.py \
              tests/test_skeleton_deform.py tests/test_skeleton_method.py tests/test_voxel.py tests/test_surf3d.py \

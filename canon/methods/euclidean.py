@@ -143,7 +143,7 @@ def _component_form(V, F, *, beta, normalised, seed, max_iter, rtol, solver, dev
     t0 = time.perf_counter()
     K = angle_defect(V, F)
     t1 = time.perf_counter()
-    phi = conformal_factor(V, F, K=K)
+    phi = conformal_factor(V, F, K=K, device=device)
     t2 = time.perf_counter()
     idx, _ = feature_points(V, F, pad=not normalised, seed=seed, phi=phi)
     pairs, delta, w = euclidean_pairs(V, F, idx, normalise_factor(phi), beta=beta, normalised=normalised)
