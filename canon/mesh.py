@@ -21,7 +21,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["Mesh", "as_vertices", "as_faces", "as_mesh_arrays"]
+__all__ = ["Mesh", "as_vertices", "as_faces", "as_mesh_arrays", "sorted_unique", "unique_edges"]
 
 
 def as_vertices(V, *, name: str = "vertices") -> np.ndarray:
@@ -86,22 +86,37 @@ def as_mesh_arrays(V, F) -> tuple[np.ndarray, np.ndarray]:
     return Va, Fa
 
 
+def sorted_unique(values) -> np.ndarray:
+    """``numpy.unique(values)`` of a 1-D integer array, by one sort and a neighbour comparison.
+
+    The same result as ``numpy.unique`` (sorted, distinct values), which in
+    numpy >= 2.3 finds the distinct values with a hash table before sorting
+    them, 8-40x slower than a plain sort on the 10^5-10^6 keys of a mesh.
+    """
+    a = np.sort(np.asarray(values).ravel())
+    if a.size == 0:
+        return a
+    keep = np.empty(a.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(a[1:], a[:-1], out=keep[1:])
+    return a[keep]
+
+
 def unique_edges(F) -> np.ndarray:
     """Sorted unique undirected edges of the triangles ``F (m, 3)``: ``(e, 2) int64``, ``E[:, 0] < E[:, 1]``.
 
     Rows are in lexicographic order; self edges (a face with a repeated index)
     are dropped.  Each edge is encoded as one int64 key ``i * n + j`` so that
-    a 1-D unique does the work (``numpy.unique(axis=0)`` sorts structured rows,
-    some hundred times slower on large meshes).
+    a 1-D unique does the work (:func:`sorted_unique`; ``numpy.unique(axis=0)``
+    sorts structured rows, some hundred times slower on large meshes).
     """
     F = np.asarray(F, dtype=np.int64)
     if F.size == 0:
         return np.empty((0, 2), dtype=np.int64)
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    E.sort(axis=1)
-    E = E[E[:, 0] != E[:, 1]]
+    a, b = F.ravel(order="F"), F[:, [1, 2, 0]].ravel(order="F")   # the three edges of every face
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
     n = int(F.max()) + 1
-    key = np.unique(E[:, 0] * n + E[:, 1])
+    key = sorted_unique((lo * n + hi)[lo != hi])
     return np.stack([key // n, key % n], axis=1)
 
 

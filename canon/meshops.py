@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import Mesh
+from .mesh import Mesh, sorted_unique
 from .validate import vertex_components
 
 __all__ = [
@@ -111,7 +111,7 @@ def normalize(mesh: Mesh) -> tuple[Mesh, np.ndarray, float]:
     V, F = mesh.vertices, mesh.faces
     A = mesh.face_areas  # (m,)
     total = float(A.sum())
-    used = np.unique(F.ravel())
+    used = sorted_unique(F)
     if total > 0.0:
         c = (A[:, None] * V[F].mean(axis=1)).sum(axis=0) / total
     else:
@@ -259,7 +259,7 @@ def merge_duplicate_vertices(mesh: Mesh, tol: float = 0.0) -> Mesh:
         first = np.full(lab.max() + 1, n, dtype=np.int64)
         np.minimum.at(first, lab, np.arange(n))
         root = first[lab]
-    reps = np.unique(root)  # sorted lowest-index members = order of first appearance
+    reps = sorted_unique(root)  # sorted lowest-index members = order of first appearance
     new_index = np.full(n, -1, dtype=np.int64)
     new_index[reps] = np.arange(reps.size)
     vmap = new_index[root]

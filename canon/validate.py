@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .mesh import Mesh, as_mesh_arrays
+from .mesh import Mesh, as_mesh_arrays, sorted_unique
 from .tolerances import TOL, Tolerances
 
 __all__ = [
@@ -435,7 +435,7 @@ def validate_mesh(mesh_or_V, F=None, *, tol: Tolerances = TOL) -> MeshReport:
     # when their faces share an edge at that vertex.  More than one component
     # among a vertex's corners means the faces around it form several fans.
     corner_key = fid * n + F.ravel()
-    ckeys = np.unique(corner_key)
+    ckeys = sorted_unique(corner_key)
     corner_vertex = ckeys % n
     nc = ckeys.size
     # for each edge incidence (edge e, face f) find corners (f, a) and (f, b)
@@ -450,7 +450,7 @@ def validate_mesh(mesh_or_V, F=None, *, tol: Tolerances = TOL) -> MeshReport:
     cols = np.concatenate([ca[q], cb[q]])
     G = coo_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(nc, nc)).tocsr()
     _, clab = connected_components(G, directed=False)
-    fans = np.unique(corner_vertex * nc + clab) // nc
+    fans = sorted_unique(corner_vertex * nc + clab) // nc
     fans_per_vertex = np.bincount(fans, minlength=n)
     bad_v = fans_per_vertex > 1
     bad_v[nonmanifold_edges.ravel()] = True

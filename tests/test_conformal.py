@@ -12,6 +12,7 @@ from canonforms.canon.conformal import (
     local_maxima,
     normalise_factor,
 )
+from canonforms.canon.mesh import sorted_unique
 from canonforms.canon.meshops import icosphere
 from canonforms.canon.operators import cotan_laplacian, vertex_areas
 from canonforms.canon.quality import unique_edges
@@ -132,6 +133,14 @@ def test_unique_edges_match_a_row_unique():
     E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     ref = np.unique(E[E[:, 0] != E[:, 1]], axis=0)
     np.testing.assert_array_equal(unique_edges(F), ref)
+
+
+def test_sorted_unique_equals_numpy_unique():
+    rng = np.random.default_rng(3)
+    for a in (rng.integers(0, 50, 1000), rng.integers(-5, 5, (7, 9)), np.array([4]), np.zeros(0, np.int64)):
+        out = sorted_unique(a)
+        np.testing.assert_array_equal(out, np.unique(a))
+        assert out.dtype == np.asarray(a).dtype
 
 
 def test_bad_input():

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh import Mesh
+from ..mesh import Mesh, sorted_unique
 from ..registry import register
 
 __all__ = ["lian"]
@@ -64,7 +64,7 @@ def _seam_distance(V: np.ndarray, F: np.ndarray, vertex_part: np.ndarray, limit:
     n = len(V)
     E = unique_edges(F)
     on = vertex_part[E[:, 0]] != vertex_part[E[:, 1]]
-    src = np.unique(E[on].ravel())
+    src = sorted_unique(E[on])
     if src.size == 0:
         return np.full(n, np.inf)
     w = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
