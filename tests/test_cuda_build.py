@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 def test_every_kernel_module_compiles_for_sm90():
     proc = subprocess.run([sys.executable, str(ROOT / "tools" / "cuda_compile_check.py"), "--arch", "90"],
-                          capture_output=True, text=True, timeout=900, cwd=ROOT)
+                          capture_output=True, text=True, timeout=900, cwd=ROOT, check=False)
     out = proc.stdout + proc.stderr
     if "NVRTC" in out and "not available" in out:
         pytest.skip("this Warp build has no NVRTC")

@@ -58,7 +58,9 @@ def test_conformal_factor_by_device_cg_equals_the_lu(device):
     np.testing.assert_allclose(cg, lu, atol=1e-8 * np.ptp(lu))
     # the star's feature points (its six tips) are the same; the sphere's phi is flat to 1e-3, so
     # the order of its maxima is rounding noise under either solver
-    star_max = lambda phi: set(local_maxima(phi[len(V):], Fs)[:6].tolist())  # noqa: E731
+    def star_max(phi):
+        return set(local_maxima(phi[len(V):], Fs)[:6].tolist())
+
     assert star_max(cg) == star_max(lu)
 
 
