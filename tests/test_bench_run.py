@@ -126,6 +126,17 @@ def test_kill_and_resume(reference, tmp_path):
     _same_tables(reference, out)
 
 
+def test_two_jobs_same_tables(reference, tmp_path):
+    """--jobs 2: forms and the retrieval matrices in two spawned processes, the same tables."""
+    out = tmp_path / "jobs2"
+    args = list(BASE)
+    args[args.index("--jobs") + 1] = "2"
+    assert main(args + METHODS + ["--out", str(out)]) == 0
+    _same_tables(reference, out)
+    log = (out / "log.txt").read_text()
+    assert log.count("for seed(s) [0, 1]") == 4  # every matrix computed (by the workers), none cached
+
+
 def test_dask_local_cluster_same_tables(reference, tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,

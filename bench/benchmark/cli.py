@@ -84,7 +84,7 @@ def parse_args(argv=None):
                    help=f"codebook seeds, comma-separated (default {DEFAULT_SEEDS}): the tables give mean"
                         " ± sd over them, the CSV/JSON every seed's figures")
     p.add_argument("--out", default=str(ROOT / "out" / "bench"), help="output folder (default out/bench)")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="local worker processes for the forms")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="local worker processes for the forms and the retrieval matrices")
     p.add_argument("--scheduler", default=None,
                    help="Dask scheduler address (tcp://host:8786): the forms fan out over its workers; with"
                         " --device cuda each task takes resources={'GPU': 1}")
@@ -230,7 +230,7 @@ def main(argv=None) -> int:
             results, fw_failures = run_retrieval(
                 ds, methods, forms, info, frameworks, seeds=seeds, fw_options=args.fw_options, cache=cache,
                 version=v_ret, device=args.device, progress=args.progress, log=log,
-                shared_poses=shared_poses, psb_dir=dout / "distances")
+                shared_poses=shared_poses, psb_dir=dout / "distances", jobs=1 if args.scheduler else args.jobs)
             t_ret = time.perf_counter() - t1
             files = {}
             if args.figures:

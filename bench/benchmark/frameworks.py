@@ -7,7 +7,10 @@ missing seeds in consecutive runs (``random_state = first seed``,
 ``random_state + i``), so describing the forms is shared by the seeds of a
 run.  Each seed's ``(N, N)`` distance matrix is cached
 (:func:`cache.retrieval_key`: framework, options, seed, the ranked forms'
-keys, code version) with an atomic write; a rerun only evaluates.
+keys, code version) with an atomic write; a rerun only evaluates.  On a host
+device the matrices that are not cached are computed in ``--jobs`` spawned
+processes, CM-BOF and 3DSP runs alternated; they are evaluated and logged in
+the tables' order, so the output does not depend on ``--jobs``.
 """
 
 from __future__ import annotations
@@ -139,58 +142,117 @@ class SeedResults:
         return d
 
 
+def _matrices_task(fkey, cls, arrays, form_keys, seeds, **kw):
+    """:func:`distance_matrices` in a worker process; the forms travel as ``(V, F, name)`` arrays."""
+    from canonforms.canon import Mesh
+
+    return distance_matrices(fkey, cls, [Mesh(V, F, name) for V, F, name in arrays], form_keys, seeds, **kw)
+
+
+def _all_cached(fkey, options, seeds, form_keys, version, cache: Cache) -> bool:
+    return all(cache.retrieval_path(fkey, retrieval_key(fkey, options, s, form_keys, version)).is_file()
+               for s in seeds)
+
+
+def _interleaved(plan):
+    """The pairs in submission order: the frameworks alternated (CM-BOF runs on about two cores of
+    its own, 3DSP on one, so a CM-BOF and a 3DSP matrix side by side keep a 2-core host busy)."""
+    by_fw = {}
+    for item in plan:
+        by_fw.setdefault(item[0], []).append(item)
+    out, queues = [], list(by_fw.values())
+    while any(queues):
+        for q in queues:
+            if q:
+                out.append(q.pop(0))
+    return out
+
+
 def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, cache: Cache, version: str,
-                  device, progress=True, log=print, shared_poses=False, psb_dir=None):
+                  device, progress=True, log=print, shared_poses=False, psb_dir=None, jobs: int = 1):
     """Every framework on every method.  Returns ``(results, failures)``.
 
     ``results[(fkey, method)]`` is a :class:`SeedResults`; ``failures`` lists
     ``(framework label, method, message)`` for framework errors.  Missing
     forms are left out of the ranking (logged, counted in the tables); the
     ``psb_dir`` matrix of such a method then comes with its own ``.cla`` of the
-    models it ranks.
+    models it ranks.  With ``jobs > 1`` on a host device the matrices that
+    are not cached are computed in that many spawned processes (the
+    frameworks alternated); results, log lines and files come in the same
+    order, with the same values, as with ``jobs = 1``.
     """
     from tqdm import tqdm
 
     from canonforms.retrieval import evaluate, pose_confusion, write_cla, write_psb_matrix
 
     results, failures = {}, []
-    pairs = [(f, m) for f in frameworks for m in methods]
-    bar = tqdm(pairs, desc=f"retrieval {ds.name}", unit="run", disable=not progress)
     labels_all = np.asarray(ds.labels)
-    for fkey, m in bar:
-        flabel, cls = frameworks[fkey]
-        ok = [i for i, f in enumerate(forms[m]) if f is not None]
-        n_fail = len(ds.meshes) - len(ok)
-        if n_fail:
-            log(f"{flabel}/{m}: {n_fail} form(s) missing; ranking the {len(ok)} that exist")
-        if len(ok) < 2 or len(set(labels_all[ok].tolist())) < 2:
-            failures.append((flabel, m, f"only {len(ok)} form(s) in {len(set(labels_all[ok].tolist()))}"
-                             " class(es): nothing to rank"))
-            continue
-        try:
-            Ds, computed, secs = distance_matrices(
-                fkey, cls, [forms[m][i] for i in ok], [info[m][i]["key"] for i in ok], seeds,
-                options=fw_options.get(fkey, {}), cache=cache, version=version, device=device, log=log)
-        except Exception as exc:  # a framework failing on a method's forms is recorded, never fatal
-            import traceback
+    plan = []  # (fkey, method, indices of the forms that exist), in the tables' order
+    for fkey in frameworks:
+        for m in methods:
+            flabel = frameworks[fkey][0]
+            ok = [i for i, f in enumerate(forms[m]) if f is not None]
+            n_fail = len(ds.meshes) - len(ok)
+            if n_fail:
+                log(f"{flabel}/{m}: {n_fail} form(s) missing; ranking the {len(ok)} that exist")
+            if len(ok) < 2 or len(set(labels_all[ok].tolist())) < 2:
+                failures.append((flabel, m, f"only {len(ok)} form(s) in {len(set(labels_all[ok].tolist()))}"
+                                 " class(es): nothing to rank"))
+                continue
+            plan.append((fkey, m, ok))
 
-            msg = f"{type(exc).__name__}: {exc}"
-            log(f"FAILED {flabel} on {m}: {msg}\n{traceback.format_exc(limit=4)}")
-            failures.append((flabel, m, msg))
-            continue
-        labels = labels_all[ok]
-        per = {s: evaluate(D, labels) for s, D in Ds.items()}
-        pose = {}
-        if shared_poses:
-            poses = np.asarray(ds.poses)[ok]
-            pose = {s: pose_confusion(D, labels, poses) for s, D in Ds.items()}
-        r = SeedResults(per, len(ok), n_fail, pose)
-        results[(fkey, m)] = r
-        if psb_dir is not None:
-            psb_dir.mkdir(parents=True, exist_ok=True)
-            write_psb_matrix(psb_dir / f"{fkey}_{m}.psb", Ds[seeds[0]])
-            if n_fail:  # the matrix ranks only the forms that exist: its own .cla lists them, in its order
-                write_cla(psb_dir / f"{fkey}_{m}.cla", [ds.meshes[i].name for i in ok], list(labels))
-        log(f"{flabel:7s} {m:22s} " + " ".join(f"{k.upper()} {r.mean(k):.2f}+-{r.sd(k):.2f}" for k in METRICS)
-            + (f"  ({secs:.1f} s for seed(s) {computed})" if computed else "  (cached)"))
+    def call(fkey, m, ok):
+        return (distance_matrices, fkey, frameworks[fkey][1], [forms[m][i] for i in ok],
+                [info[m][i]["key"] for i in ok], seeds), dict(options=fw_options.get(fkey, {}), cache=cache,
+                                                              version=version, device=device)
+
+    pool, futures = None, {}
+    todo = [item for item in plan if not _all_cached(item[0], fw_options.get(item[0], {}), seeds,
+                                                      [info[item[1]][i]["key"] for i in item[2]], version, cache)]
+    if jobs > 1 and len(todo) > 1 and not (device and str(device).startswith("cuda")):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+        for fkey, m, ok in _interleaved(todo):
+            (_, fk, cls, fs, keys, sd), kw = call(fkey, m, ok)
+            arrays = [(f.vertices, f.faces, f.name) for f in fs]
+            futures[(fkey, m)] = pool.submit(_matrices_task, fk, cls, arrays, keys, sd, **kw)
+    bar = tqdm(plan, desc=f"retrieval {ds.name}", unit="run", disable=not progress)
+    try:
+        for fkey, m, ok in bar:
+            flabel = frameworks[fkey][0]
+            n_fail = len(ds.meshes) - len(ok)
+            try:
+                if (fkey, m) in futures:
+                    Ds, computed, secs = futures.pop((fkey, m)).result()
+                else:
+                    (fn, *args), kw = call(fkey, m, ok)
+                    Ds, computed, secs = fn(*args, **kw)
+            except Exception as exc:  # a framework failing on a method's forms is recorded, never fatal
+                import traceback
+
+                msg = f"{type(exc).__name__}: {exc}"
+                log(f"FAILED {flabel} on {m}: {msg}\n{traceback.format_exc(limit=4)}")
+                failures.append((flabel, m, msg))
+                continue
+            labels = labels_all[ok]
+            per = {s: evaluate(D, labels) for s, D in Ds.items()}
+            pose = {}
+            if shared_poses:
+                poses = np.asarray(ds.poses)[ok]
+                pose = {s: pose_confusion(D, labels, poses) for s, D in Ds.items()}
+            r = SeedResults(per, len(ok), n_fail, pose)
+            results[(fkey, m)] = r
+            if psb_dir is not None:
+                psb_dir.mkdir(parents=True, exist_ok=True)
+                write_psb_matrix(psb_dir / f"{fkey}_{m}.psb", Ds[seeds[0]])
+                if n_fail:  # the matrix ranks only the forms that exist: its own .cla lists them, in its order
+                    write_cla(psb_dir / f"{fkey}_{m}.cla", [ds.meshes[i].name for i in ok], list(labels))
+            log(f"{flabel:7s} {m:22s} " + " ".join(f"{k.upper()} {r.mean(k):.2f}+-{r.sd(k):.2f}" for k in METRICS)
+                + (f"  ({secs:.1f} s for seed(s) {computed})" if computed else "  (cached)"))
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
     return results, failures
