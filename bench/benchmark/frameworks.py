@@ -201,23 +201,23 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
                 continue
             plan.append((fkey, m, ok))
 
-    def call(fkey, m, ok):
-        return (distance_matrices, fkey, frameworks[fkey][1], [forms[m][i] for i in ok],
-                [info[m][i]["key"] for i in ok], seeds), dict(options=fw_options.get(fkey, {}), cache=cache,
-                                                              version=version, device=device)
+    def job(fkey, m, ok):
+        """The forms one (framework, method) ranks, their cache keys, and distance_matrices' keywords."""
+        kw = {"options": fw_options.get(fkey, {}), "cache": cache, "version": version, "device": device}
+        return [forms[m][i] for i in ok], [info[m][i]["key"] for i in ok], kw
 
     pool, futures = None, {}
-    todo = [item for item in plan if not _all_cached(item[0], fw_options.get(item[0], {}), seeds,
-                                                      [info[item[1]][i]["key"] for i in item[2]], version, cache)]
+    todo = [(fkey, m, ok) for fkey, m, ok in plan
+            if not _all_cached(fkey, fw_options.get(fkey, {}), seeds, job(fkey, m, ok)[1], version, cache)]
     if jobs > 1 and len(todo) > 1 and not (device and str(device).startswith("cuda")):
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
         pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
         for fkey, m, ok in _interleaved(todo):
-            (_, fk, cls, fs, keys, sd), kw = call(fkey, m, ok)
+            fs, keys, kw = job(fkey, m, ok)
             arrays = [(f.vertices, f.faces, f.name) for f in fs]
-            futures[(fkey, m)] = pool.submit(_matrices_task, fk, cls, arrays, keys, sd, **kw)
+            futures[(fkey, m)] = pool.submit(_matrices_task, fkey, frameworks[fkey][1], arrays, keys, seeds, **kw)
     bar = tqdm(plan, desc=f"retrieval {ds.name}", unit="run", disable=not progress)
     try:
         for fkey, m, ok in bar:
@@ -227,8 +227,8 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
                 if (fkey, m) in futures:
                     Ds, computed, secs = futures.pop((fkey, m)).result()
                 else:
-                    (fn, *args), kw = call(fkey, m, ok)
-                    Ds, computed, secs = fn(*args, **kw)
+                    fs, keys, kw = job(fkey, m, ok)
+                    Ds, computed, secs = distance_matrices(fkey, frameworks[fkey][1], fs, keys, seeds, **kw)
             except Exception as exc:  # a framework failing on a method's forms is recorded, never fatal
                 import traceback
 
