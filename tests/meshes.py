@@ -7,6 +7,8 @@
 * :func:`obtuse_strip_mesh` -- a strip of obtuse triangles (apex about 136 degrees);
 * :func:`two_spheres` -- two disjoint icospheres (disconnected meshes);
 * :func:`bumpy` -- a smooth chiral blob (pose normalisation and retrieval cases);
+* :func:`spiked_sphere` -- a sphere with six smooth spikes along the axes, at ``SPIKE_TIPS``
+  (curvature, conformal factor and feature-point cases);
 * ``OCTA_V``, ``OCTA_F`` -- the octahedron (the smallest closed manifold used in I/O tests).
 """
 
@@ -19,7 +21,7 @@ from canonforms.canon import Mesh
 from canonforms.canon.meshops import icosphere
 
 __all__ = ["OCTA_V", "OCTA_F", "icosphere", "bent_tube", "grid", "flat_mesh", "jittered_grid",
-           "obtuse_strip_mesh", "two_spheres", "bumpy"]
+           "obtuse_strip_mesh", "two_spheres", "bumpy", "SPIKE_TIPS", "spiked_sphere"]
 
 OCTA_V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 OCTA_F = np.array(
@@ -129,3 +131,14 @@ def bumpy(seed, sub=3, axes=(1.0, 0.8, 0.6)) -> Mesh:
     a = rng.uniform(0.25, 0.6, 5)
     r = 1 + (a * np.exp(-((V[:, None] - C[None]) ** 2).sum(-1) / (2 * 0.3**2))).sum(1)
     return Mesh(V * r[:, None] * np.asarray(axes), F, name=f"bumpy{seed}")
+
+
+SPIKE_TIPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
+
+
+def spiked_sphere(subdivisions=3, height=1.5):
+    """A sphere with six smooth spikes along the axes (a star-shaped surface): ``(V, F)``."""
+    V, F = icosphere(subdivisions)
+    d = V / np.linalg.norm(V, axis=1, keepdims=True)
+    r = 1.0 + height * np.max(np.clip(d @ SPIKE_TIPS.T, 0, 1) ** 8, axis=1)
+    return d * r[:, None], F

@@ -13,19 +13,9 @@ from canonforms.canon.conformal import (
     normalise_factor,
 )
 from canonforms.canon.mesh import sorted_unique
-from canonforms.canon.meshops import icosphere
 from canonforms.canon.operators import cotan_laplacian, vertex_areas
 from canonforms.canon.quality import unique_edges
-
-TIPS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
-
-
-def star(subdivisions=3, height=1.5):
-    """A sphere with six smooth spikes along the axes (a star-shaped surface)."""
-    V, F = icosphere(subdivisions)
-    d = V / np.linalg.norm(V, axis=1, keepdims=True)
-    r = 1.0 + height * np.max(np.clip(d @ TIPS.T, 0, 1) ** 8, axis=1)
-    return d * r[:, None], F
+from meshes import SPIKE_TIPS, icosphere, spiked_sphere
 
 
 def test_single_triangle_by_hand():
@@ -53,7 +43,7 @@ def test_flat_disc_has_zero_curvature():
 
 @pytest.mark.parametrize("mesh", ["sphere", "star", "ellipsoid"])
 def test_closed_genus0_total_curvature_is_4pi(mesh):
-    V, F = icosphere(3) if mesh != "star" else star()
+    V, F = icosphere(3) if mesh != "star" else spiked_sphere()
     if mesh == "ellipsoid":
         V = V * np.array([2.0, 1.0, 0.4])
     K = angle_defect(V, F)
@@ -64,7 +54,7 @@ def test_closed_genus0_total_curvature_is_4pi(mesh):
 def test_conformal_factor_constant_on_sphere_not_on_star():
     V, F = icosphere(3)
     phi = conformal_factor(V, F)
-    Vs, Fs = star()
+    Vs, Fs = spiked_sphere()
     phis = conformal_factor(Vs, Fs)
     # a round sphere has uniform curvature: phi is constant up to the discretisation
     assert np.ptp(phi) < 2e-3
@@ -74,7 +64,7 @@ def test_conformal_factor_constant_on_sphere_not_on_star():
 
 
 def test_conformal_factor_solves_the_poisson_equation():
-    V, F = star(2)
+    V, F = spiked_sphere(2)
     phi = conformal_factor(V, F)
     K = angle_defect(V, F)
     A = vertex_areas(V, F)
@@ -85,7 +75,7 @@ def test_conformal_factor_solves_the_poisson_equation():
 
 def test_conformal_factor_per_component():
     V, F = icosphere(2)
-    Vs, Fs = star(2)
+    Vs, Fs = spiked_sphere(2)
     V2 = np.r_[V, Vs + 5.0]
     F2 = np.r_[F, Fs + len(V)]
     phi = conformal_factor(V2, F2)
@@ -94,15 +84,15 @@ def test_conformal_factor_per_component():
 
 
 def test_feature_points_on_the_star_tips():
-    V, F = star()
+    V, F = spiked_sphere()
     phi = conformal_factor(V, F)
     mx = local_maxima(phi, F, rings=2)
     top = V[mx[:6]]
     dirs = top / np.linalg.norm(top, axis=1, keepdims=True)
     # each of the six strongest maxima sits on a different tip, at its apex
-    hit = np.argmax(dirs @ TIPS.T, axis=1)
+    hit = np.argmax(dirs @ SPIKE_TIPS.T, axis=1)
     assert sorted(hit) == list(range(6))
-    assert np.all(np.max(dirs @ TIPS.T, axis=1) > np.cos(0.05))
+    assert np.all(np.max(dirs @ SPIKE_TIPS.T, axis=1) > np.cos(0.05))
     # and they are the six largest values of phi overall
     np.testing.assert_array_equal(np.sort(mx[:6]), np.sort(np.argsort(-phi)[:6]))
 
@@ -128,7 +118,7 @@ def test_normalise_factor():
 
 
 def test_unique_edges_match_a_row_unique():
-    V, F = star(2)
+    V, F = spiked_sphere(2)
     F = np.vstack([F, [[0, 0, 1]]])  # a face with a repeated index adds no self edge
     E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     ref = np.unique(E[E[:, 0] != E[:, 1]], axis=0)

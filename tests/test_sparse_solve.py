@@ -8,17 +8,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from canonforms.canon.conformal import conformal_factor, local_maxima
-from canonforms.canon.meshops import icosphere
 from canonforms.canon.operators import cotan_laplacian
 from canonforms.kernels.sparse_solve import spd_cg
-
-
-def star(subdivisions=3, height=1.5):
-    """A sphere with six smooth spikes along the axes."""
-    V, F = icosphere(subdivisions)
-    d = V / np.linalg.norm(V, axis=1, keepdims=True)
-    tips = np.vstack([np.eye(3), -np.eye(3)])
-    return d * (1.0 + height * np.max(np.clip(d @ tips.T, 0, 1) ** 8, axis=1))[:, None], F
+from meshes import icosphere, spiked_sphere
 
 
 def _warp_only(device):
@@ -50,7 +42,7 @@ def test_spd_cg_equals_a_sparse_direct_solve(device, rng):
 def test_conformal_factor_by_device_cg_equals_the_lu(device):
     _warp_only(device)
     V, F = icosphere(2)
-    Vs, Fs = star(3)
+    Vs, Fs = spiked_sphere(3)
     V2 = np.r_[V, Vs + 5.0]                # two components: one pinned vertex each
     F2 = np.r_[F, Fs + len(V)]
     lu = conformal_factor(V2, F2, solver="factor")
@@ -66,7 +58,7 @@ def test_conformal_factor_by_device_cg_equals_the_lu(device):
 
 def test_conformal_cg_that_cannot_converge_falls_back_to_the_lu(device):
     _warp_only(device)
-    V, F = star(2)
+    V, F = spiked_sphere(2)
     with pytest.warns(RuntimeWarning, match="solved by the host LU"):
         phi = conformal_factor(V, F, solver="cg", device=device, rtol=1e-300)
     np.testing.assert_array_equal(phi, conformal_factor(V, F, solver="factor"))
