@@ -22,8 +22,8 @@ def test_every_kernel_module_compiles_for_sm90():
     proc = subprocess.run([sys.executable, str(ROOT / "tools" / "cuda_compile_check.py"), "--arch", "90"],
                           capture_output=True, text=True, timeout=900, cwd=ROOT, check=False)
     out = proc.stdout + proc.stderr
-    if "NVRTC" in out and "not available" in out:
-        pytest.skip("this Warp build has no NVRTC")
+    if proc.returncode == 3:  # tools/cuda_compile_check.py NO_NVRTC
+        pytest.skip(f"this Warp build cannot compile for sm_90: {proc.stdout.strip()}")
     assert proc.returncode == 0, out[-4000:]
     summary = [line for line in proc.stdout.splitlines() if "modules compiled for sm_90" in line]
     assert summary and " 0 failed" in summary[0], out[-4000:]

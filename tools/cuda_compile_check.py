@@ -7,7 +7,7 @@ driver (``warp.compile_aot_module``).  This catches CUDA-only build errors of ev
 a GPU run.  The modules checked are those registered after importing every
 ``canonforms.kernels`` submodule; with ``--pytest``, the given tests run first on the Warp CPU, so
 the kernels that factories build at run time are registered and checked too.  Prints one line a
-module and exits non-zero if any module fails.  The compiled files go to a temporary folder.
+module and exits 1 if any module fails, 3 if this Warp has no NVRTC for the architecture.  The compiled files go to a temporary folder.
 """
 
 from __future__ import annotations
@@ -20,6 +20,10 @@ import sys
 import tempfile
 import time
 import traceback
+
+
+#: exit status when this Warp cannot compile for the architecture (a build without CUDA or NVRTC)
+NO_NVRTC = 3
 
 
 def _import_kernels():
@@ -44,8 +48,8 @@ def _modules(wp, ctx):
     for k in kernels:
         mods.setdefault(id(k.module), k.module)
     for k in kernels:
-        if k.is_generic:
-            continue
+        if k.is_generic or k.module.options.get("fast_math"):
+            continue  # a generic kernel builds in its callers; a fast-math build has no other variant
         v = kernel_variant(k, fast_math=True)
         mods.setdefault(id(v.module), v.module)
     return sorted(mods.values(), key=lambda m: m.name)
@@ -70,6 +74,10 @@ def main(argv=None) -> int:
     import warp._src.context as ctx
 
     wp.init()
+    rt = ctx.runtime
+    if not (getattr(rt, "is_cuda_enabled", False) and args.arch in (getattr(rt, "nvrtc_supported_archs", None) or ())):
+        print(f"no NVRTC for sm_{args.arch} in this Warp build: nothing checked")
+        return NO_NVRTC
     mods = _modules(wp, ctx)
     failed = skipped = 0
     with tempfile.TemporaryDirectory() as tmp:
