@@ -21,7 +21,6 @@ import tempfile
 import time
 import traceback
 
-
 #: exit status when this Warp cannot compile for the architecture (a build without CUDA or NVRTC)
 NO_NVRTC = 3
 
