@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from .cache import Cache, atomic_savez, load_npz, retrieval_key
+from .forms import _is_gpu
 
 __all__ = ["available_frameworks", "check_options", "consecutive_runs", "distance_matrices", "SeedResults"]
 
@@ -82,6 +83,11 @@ def consecutive_runs(seeds) -> list:
     return runs
 
 
+def _seed_paths(fkey, options, seeds, form_keys, version, cache: Cache) -> dict:
+    """``{seed: path}`` of each seed's cached distance matrix (:func:`cache.retrieval_key`)."""
+    return {s: cache.retrieval_path(fkey, retrieval_key(fkey, options, s, form_keys, version)) for s in seeds}
+
+
 def distance_matrices(fkey: str, cls, forms, form_keys, seeds, *, options: dict, cache: Cache, version: str,
                       device, progress: bool = False, log=print):
     """``({seed: D}, computed_seeds, seconds)`` for one framework on one method's forms.
@@ -89,10 +95,10 @@ def distance_matrices(fkey: str, cls, forms, form_keys, seeds, *, options: dict,
     Raises whatever the framework raises (the caller records it as a failure).
     """
     check_options({fkey: (fkey, cls)}, {fkey: options})
-    keys = {s: retrieval_key(fkey, options, s, form_keys, version) for s in seeds}
+    paths = _seed_paths(fkey, options, seeds, form_keys, version, cache)
     out, missing = {}, []
     for s in seeds:
-        z = load_npz(cache.retrieval_path(fkey, keys[s]))
+        z = load_npz(paths[s])
         if z is not None:
             out[s] = z["D"]
         else:
@@ -108,7 +114,7 @@ def distance_matrices(fkey: str, cls, forms, form_keys, seeds, *, options: dict,
         dt = time.perf_counter() - t0
         seconds += dt
         for s, D in zip(run, Ds):
-            atomic_savez(cache.retrieval_path(fkey, keys[s]), D=np.asarray(D, dtype=np.float64),
+            atomic_savez(paths[s], D=np.asarray(D, dtype=np.float64),
                          seconds=dt / len(run))
             out[s] = np.asarray(D, dtype=np.float64)
     return {s: out[s] for s in seeds}, missing, seconds
@@ -149,9 +155,6 @@ def _matrices_task(fkey, cls, arrays, form_keys, seeds, **kw):
     return distance_matrices(fkey, cls, [Mesh(V, F, name) for V, F, name in arrays], form_keys, seeds, **kw)
 
 
-def _all_cached(fkey, options, seeds, form_keys, version, cache: Cache) -> bool:
-    return all(cache.retrieval_path(fkey, retrieval_key(fkey, options, s, form_keys, version)).is_file()
-               for s in seeds)
 
 
 def _interleaved(plan):
@@ -208,8 +211,9 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
 
     pool, futures = None, {}
     todo = [(fkey, m, ok) for fkey, m, ok in plan
-            if not _all_cached(fkey, fw_options.get(fkey, {}), seeds, job(fkey, m, ok)[1], version, cache)]
-    if jobs > 1 and len(todo) > 1 and not (device and str(device).startswith("cuda")):
+            if not all(p.is_file() for p in _seed_paths(fkey, fw_options.get(fkey, {}), seeds, job(fkey, m, ok)[1],
+                                                       version, cache).values())]
+    if jobs > 1 and len(todo) > 1 and not _is_gpu(device):
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
