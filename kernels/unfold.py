@@ -307,6 +307,7 @@ class UnfoldKernel:
             self._B = wp.array(B, dtype=wp.vec3, device=d)
             self._C = [wp.array(v, device=d) for v in (crp, cnbr, lo, hi, w)]
             self._viol = wp.empty(n, dtype=wp.float32, device=d)
+            self._cheb_cmds = {}
         else:
             import pyopencl as cl
 
@@ -377,8 +378,15 @@ class UnfoldKernel:
         # X[2] holds the positions before X[0]; the result goes to X[1]; then (prev, cur) <- (cur, new)
         dev, n = self.device, self.n
         if dev.is_warp:
-            wp.launch(_project_cheb, dim=n, inputs=[self._X[0], self._X[2], *self._C, float(omega), float(wc),
-                                                    self._X[1]], device=dev.warp_name)
+            # the buffers cycle with period 3: one recorded launch a phase, only wc set per sweep
+            key = (id(self._X[0]), id(self._X[2]), float(omega))
+            cmd = self._cheb_cmds.get(key)
+            if cmd is None:
+                cmd = wp.launch(_project_cheb, dim=n, inputs=[self._X[0], self._X[2], *self._C, float(omega), 1.0,
+                                                              self._X[1]], device=dev.warp_name, record_cmd=True)
+                self._cheb_cmds[key] = cmd
+            cmd.set_param_by_name("wc", float(wc))
+            cmd.launch()
         else:
             self._k["project_cheb"](self._queue, (n,), None, self._X[0], self._X[2], *self._C, np.float32(omega),
                                     np.float32(wc), self._X[1], np.int32(n))
@@ -400,11 +408,12 @@ class UnfoldKernel:
         done, v = 0, self.violation()
         if rho > 0 and v > tol and max_sweeps > 0:
             self._copy_current_to_prev()
+            weights = chebyshev_weights(max_sweeps, rho).tolist()
         while v > tol and done < max_sweeps:
             s = min(self.tuning.check_every, max_sweeps - done)
             if rho > 0:
-                for wc in chebyshev_weights(s, rho, done):
-                    self._sweep_cheb(omega, float(wc))
+                for wc in weights[done:done + s]:
+                    self._sweep_cheb(omega, wc)
             else:
                 self.project(s, omega)
             done += s

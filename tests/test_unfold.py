@@ -98,6 +98,23 @@ def test_chebyshev_sweeps_match_numpy(device, rng):
     assert np.abs(K.positions() - ref).max() < 40 * F32 * np.abs(ref).max()
 
 
+def test_chebyshev_sweeps_after_plain_sweeps_and_omega_change(device, rng):
+    # plain sweeps swap two of the three position buffers between Chebyshev runs; every
+    # run must still read the current and previous positions and write the third buffer
+    V, F = icosphere(2)
+    c = edge_constraints(V, F)
+    X = V + 0.01 * rng.standard_normal(V.shape)
+    K = _kernel(X, c, device=device)
+    ref = X
+    for omega, plain in ((1.0, 1), (1.2, 2), (1.0, 1)):
+        K.project(plain, 1.5)
+        for _ in range(plain):
+            ref = host_sweep(ref, c, 1.5)
+        assert K.project_until(1e-12, 23, omega, rho=0.99)[0] == 23
+        ref = host_chebyshev(ref, c, omega, 0.99, 23)
+        assert np.abs(K.positions() - ref).max() < 100 * F32 * np.abs(ref).max()
+
+
 def test_chebyshev_projection_reaches_tolerance_sooner(device, rng):
     # a long strip stretched by 5 % along its length: the slow, limb-long mode of the plain sweeps
     V, F = _strip(k=80)
