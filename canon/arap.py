@@ -74,10 +74,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .mesh import as_mesh_arrays
-from .operators import cotangents
+from .operators import cotangents, symmetric_factor
 from .procrustes import procrustes
 from .quality import unique_edges
 from .tolerances import TOL, Tolerances
@@ -246,7 +245,7 @@ class ARAP:
             diag[h] += self.c
             self._free = np.arange(n)
             Mff = (self.L + sp.diags(diag)).tocsc()
-        self._lu = spla.splu(Mff, permc_spec="MMD_AT_PLUS_A") if Mff.shape[0] else None
+        self._lu = symmetric_factor(Mff, ordering="MMD_AT_PLUS_A") if Mff.shape[0] else None
 
     # ------------------------------------------------------------------ steps
 

@@ -52,14 +52,12 @@ import warnings
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import connected_components as _graph_components
 
 from .mesh import as_mesh_arrays, unique_edges
-from .operators import cotan_laplacian, vertex_areas
+from .operators import cotan_laplacian, symmetric_factor, vertex_areas
 
 __all__ = [
-    "spd_factor",
     "boundary_vertices",
     "angle_defect",
     "conformal_factor",
@@ -67,19 +65,6 @@ __all__ = [
     "ring_adjacency",
     "local_maxima",
 ]
-
-
-def spd_factor(A: sp.spmatrix):
-    """Sparse LU of a symmetric positive-definite matrix (SuperLU, diagonal pivots).
-
-    Column approximate-minimum-degree ordering (COLAMD) and diagonal pivots
-    (``diag_pivot_thresh=0``, symmetric mode): a positive-definite matrix
-    needs no row interchanges.  The ordering and pivoting measured fastest
-    to factor and to solve on mesh Laplacians (docs/perf_euclidean.md).
-    Returns the ``scipy.sparse.linalg.SuperLU`` object (``.solve(b)``).
-    """
-    return sla.splu(sp.csc_matrix(A), permc_spec="COLAMD", diag_pivot_thresh=0.0,
-                    options={"SymmetricMode": True})
 
 
 def _faces_of(V, F):
@@ -228,7 +213,7 @@ def _solve_pinned(Lr, rhs, solver, device, rtol):
             warnings.warn(f"conformal factor: CG stopped at relative residual {res.residual:.1e} after "
                           f"{res.iterations} iterations (rtol {rtol:.0e}); solved by the host LU instead",
                           RuntimeWarning, stacklevel=3)
-    return spd_factor(Lr.tocsc()).solve(rhs)
+    return symmetric_factor(Lr).solve(rhs)
 
 
 def normalise_factor(phi) -> np.ndarray:

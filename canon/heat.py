@@ -49,11 +49,10 @@ from typing import Callable
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
-import scipy.sparse.linalg as spla
 
 from ..kernels._symmetrize import symmetrize_inplace
 from .mesh import as_mesh_arrays, unique_edges
-from .operators import cotan_laplacian, face_gradient_operator, mass_matrix
+from .operators import cotan_laplacian, face_gradient_operator, mass_matrix, symmetric_factor
 
 __all__ = [
     "HeatSolver",
@@ -131,12 +130,9 @@ def _single_thread_blas():
 
 def _factor(A: sp.spmatrix, what: str):
     """SuperLU factor of a symmetric positive definite matrix, or a clear ValueError."""
-    A = sp.csc_matrix(A)
     try:
-        # SPD: no pivoting needed; minimum degree on A^T + A is the symmetric
-        # ordering (30% less fill than COLAMD on an icosphere, faster solves)
-        return spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                         options=dict(SymmetricMode=True))
+        # minimum degree on A^T + A: 30% less fill than COLAMD on an icosphere, faster solves
+        return symmetric_factor(A, ordering="MMD_AT_PLUS_A")
     except RuntimeError as exc:  # "Factor is exactly singular"
         raise ValueError(
             f"the {what} matrix is singular ({exc}); the mesh probably has a component"

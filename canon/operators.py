@@ -10,12 +10,15 @@ Conventions (said once, used everywhere)
   of every incident face on the diagonal.
 * Degenerate triangles get cotangents clamped to ``TOL.max_cot`` so that the
   matrix stays finite; a zero-area face contributes nothing to the mass.
+* Symmetric systems built from these operators are factored by
+  :func:`symmetric_factor` (SuperLU in symmetric mode), once per matrix.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from .mesh import unique_edges
 from .tolerances import TOL, Tolerances
@@ -29,6 +32,7 @@ __all__ = [
     "mass_matrix",
     "edge_adjacency",
     "face_gradient_operator",
+    "symmetric_factor",
 ]
 
 
@@ -120,3 +124,43 @@ def face_gradient_operator(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(3 * m, n)
     )
+
+
+def symmetric_factor(A: sp.spmatrix, *, ordering: str = "COLAMD", pivot_threshold: float = 0.0):
+    """Sparse LU of a symmetric matrix by SuperLU in symmetric mode.
+
+    Symmetric mode takes the pivots from the diagonal (a row interchange only
+    where a diagonal entry is below ``pivot_threshold`` times the largest
+    entry of its column).  A positive-definite matrix needs no interchange
+    (``pivot_threshold=0``); a symmetric matrix with a few negative
+    eigenvalues (a shifted Laplacian ``S - mu I``) is factored with a small
+    threshold such as ``0.1``, which keeps the diagonal pivots wherever they
+    are not tiny.  On mesh Laplacians symmetric mode factors several times
+    faster than SuperLU's default partial pivoting with the same ordering
+    and fill (docs/performance.md).
+
+    Parameters
+    ----------
+    A : (n, n) scipy.sparse matrix, symmetric
+    ordering : {"COLAMD", "MMD_AT_PLUS_A"}
+        Fill-reducing column ordering.  Minimum degree on ``A^T + A`` gives
+        less fill on irregular meshes of up to tens of thousands of vertices;
+        COLAMD stays fast on large regular ones (docs/perf_euclidean.md).
+    pivot_threshold : float in [0, 1]
+
+    Returns
+    -------
+    scipy.sparse.linalg.SuperLU
+        ``.solve(b)`` for ``b`` of shape ``(n,)`` or ``(n, k)``.
+
+    Raises
+    ------
+    RuntimeError
+        SuperLU's "Factor is exactly singular"; callers say which system it was.
+    """
+    if ordering not in ("COLAMD", "MMD_AT_PLUS_A"):
+        raise ValueError(f"ordering must be 'COLAMD' or 'MMD_AT_PLUS_A', got {ordering!r}")
+    if not 0.0 <= pivot_threshold <= 1.0:
+        raise ValueError(f"pivot_threshold must lie in [0, 1], got {pivot_threshold}")
+    return spla.splu(sp.csc_matrix(A), permc_spec=ordering, diag_pivot_thresh=float(pivot_threshold),
+                     options={"SymmetricMode": True})

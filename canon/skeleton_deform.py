@@ -43,10 +43,9 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from .operators import face_areas
+from .operators import face_areas, symmetric_factor
 
 __all__ = ["minimal_rotation", "bone_rotations", "assign_faces_to_bones", "simplex_deform", "skeleton_deform"]
 
@@ -180,8 +179,7 @@ def simplex_deform(V, F, face_rotations, *, anchors=None) -> np.ndarray:
     x_all[:n] = V  # pinned vertices at their input position (translation fixed below)
     Kff = K[free][:, free]
     rhs = b[free] - K[free][:, pinned] @ x_all[pinned]
-    lu = spla.splu(Kff.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                   options={"SymmetricMode": True})
+    lu = symmetric_factor(Kff, ordering="MMD_AT_PLUS_A")
     x_all[free] = lu.solve(np.ascontiguousarray(rhs))
     X = x_all[:n]
     if not np.all(np.isfinite(X)):

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components as _graph_components
 
-from .conformal import spd_factor
+from .operators import symmetric_factor
 from ..kernels.sparse_pairs import SPARSE_SMACOF_DEFAULT, PairCSR, SparseSmacofTuning, check_points
 
 __all__ = ["LaplacianSolver", "SparseSmacofResult", "sparse_smacof", "sparse_guttman_step", "weight_laplacian"]
@@ -57,7 +57,7 @@ class LaplacianSolver:
     (its row and column removed: the reduced matrix is positive definite),
     the reduced ``V`` is factored once by ``scipy.sparse.linalg.splu``
     (COLAMD ordering, diagonal pivots:
-    :func:`canonforms.canon.conformal.spd_factor`), and each solution is
+    :func:`canonforms.canon.operators.symmetric_factor`), and each solution is
     shifted to zero mean on each component.  Because ``B``'s columns sum to zero on
     each component (true of ``B(X) X``), that is exactly ``V+ B``.
 
@@ -79,7 +79,7 @@ class LaplacianSolver:
         self._lu = None
         if len(self._keep):
             Vr = V[self._keep][:, self._keep].tocsc()
-            self._lu = spd_factor(Vr)
+            self._lu = symmetric_factor(Vr)
 
     def center(self, Y: np.ndarray) -> np.ndarray:
         """``Y`` shifted to zero mean on every component (in place, returned)."""

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .operators import cotan_laplacian
+from .operators import cotan_laplacian, symmetric_factor
 from .quality import unique_edges
 
 __all__ = ["fiedler_value", "best_rotations", "distance_local_global", "arap_local_global", "arap_edges_local_global"]
@@ -97,14 +97,19 @@ def fiedler_value(S: sp.spmatrix) -> float:
     """Smallest non-zero eigenvalue of a PSD matrix whose null space is the constants.
 
     Computed by shift-invert Lanczos just below zero (two eigenpairs: the
-    constant one and the next); ``ValueError`` when the graph is
-    disconnected (a second zero eigenvalue).
+    constant one and the next), the shifted matrix factored once by
+    :func:`~canonforms.canon.operators.symmetric_factor` (positive definite:
+    diagonal pivots); ``ValueError`` when the graph is disconnected (a
+    second zero eigenvalue).
     """
     n = S.shape[0]
     v0 = np.random.default_rng(0).uniform(-1.0, 1.0, n)
     scale = float(abs(S.diagonal()).mean()) or 1.0
+    sigma = -1e-6 * scale
     try:
-        ev = spla.eigsh(S.tocsc(), k=2, sigma=-1e-6 * scale, which="LM", v0=v0, return_eigenvectors=False)
+        lu = symmetric_factor(S - sigma * sp.identity(n), ordering="MMD_AT_PLUS_A")
+        inv = spla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
+        ev = spla.eigsh(S, k=2, sigma=sigma, which="LM", v0=v0, OPinv=inv, return_eigenvectors=False)
     except (spla.ArpackNoConvergence, RuntimeError):
         import scipy.linalg as la
 
@@ -116,8 +121,8 @@ def fiedler_value(S: sp.spmatrix) -> float:
 
 
 def _factor(S: sp.spmatrix, mu: float):
-    n = S.shape[0]
-    return spla.splu((S - mu * sp.identity(n)).tocsc(), permc_spec="MMD_AT_PLUS_A")
+    # S - mu I has one negative eigenvalue (-mu, the constants): diagonal pivots unless tiny
+    return symmetric_factor(S - mu * sp.identity(S.shape[0]), ordering="MMD_AT_PLUS_A", pivot_threshold=0.1)
 
 
 def distance_local_global(X0, pairs, lengths, weights, *, lower=None, Q=None, kappa: float = 0.5,

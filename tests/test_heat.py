@@ -166,7 +166,7 @@ def test_factor_once_and_batches_agree(monkeypatch):
     V, F = icosphere(2)
     calls = []
     real = spla.splu
-    monkeypatch.setattr(heat.spla, "splu", lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(spla, "splu", lambda *a, **k: calls.append(1) or real(*a, **k))
     hs = HeatSolver(V, F)
     assert len(calls) == 2, "closed mesh: one heat and one Poisson factorization"
     S = np.arange(0, len(V), 3)

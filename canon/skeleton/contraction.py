@@ -39,9 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
-from ..operators import cotan_laplacian, face_areas
+from ..operators import cotan_laplacian, face_areas, symmetric_factor
 
 __all__ = ["ContractionResult", "contract_mesh"]
 
@@ -138,8 +137,7 @@ def contract_mesh(V, F, *, max_iter: int = 20, area_ratio: float = 0.01, wl_scal
         A = (wl * wl) * (L.T @ L) + sp.diags(wh * wh)
         rhs = (wh * wh)[:, None] * X
         try:
-            Xn = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                           options={"SymmetricMode": True}).solve(rhs)
+            Xn = symmetric_factor(A, ordering="MMD_AT_PLUS_A").solve(rhs)
         except RuntimeError:  # exactly singular factor: a degenerate system
             Xn = np.full_like(X, np.nan)
         if not np.all(np.isfinite(Xn)):
