@@ -34,8 +34,7 @@ from canonforms.canon.unfold import edge_constraints, lle_penalty, lle_weights, 
 from canonforms.retrieval.synthetic import generate_model
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS, cpu_model, icosphere, timed, versions  # noqa: E402  (bench/common.py)
-
+from common import RESULTS, cpu_model, icosphere, timed, versions  # bench/common.py
 
 def _matrices():
     out = {}
@@ -78,10 +77,10 @@ def main():
             res = float(np.abs(A @ x - b).max() / np.abs(b).max())
             if res > 1e-9:
                 raise SystemExit(f"{vname} on {name}: relative residual {res:.2e}")
-            tf = timed(lambda: fac(A), args.repeat)
-            ts = timed(lambda: lu.solve(b), max(args.repeat, 5))
-            rows.append(dict(matrix=name, variant=vname, factor_s=tf.median, solve_s=ts.median,
-                             factor_min_s=tf.min, factor_max_s=tf.max, nnz_L=int(lu.L.nnz), residual=res))
+            tf = timed(lambda fac=fac, A=A: fac(A), args.repeat)
+            ts = timed(lambda lu=lu, b=b: lu.solve(b), max(args.repeat, 5))
+            rows.append({"matrix": name, "variant": vname, "factor_s": tf.median, "solve_s": ts.median,
+                         "factor_min_s": tf.min, "factor_max_s": tf.max, "nnz_L": int(lu.L.nnz), "residual": res})
     lines = [f"# Sparse symmetric factorisations (host), CPU {cpu_model()}", "",
              "| matrix | variant | factor s (median, min-max) | solve s (3 rhs) | nnz(L) | residual |",
              "|---|---|---|---|---|---|"]
@@ -91,8 +90,8 @@ def main():
     print(text)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "bench_sparse_factor_cpu.md").write_text(text)
-    (RESULTS / "bench_sparse_factor_cpu.json").write_text(json.dumps(dict(cpu=cpu_model(), versions=versions(),
-                                                                          rows=rows), indent=1))
+    (RESULTS / "bench_sparse_factor_cpu.json").write_text(json.dumps({"cpu": cpu_model(), "versions": versions(),
+                                                                          "rows": rows}, indent=1))
 
 
 if __name__ == "__main__":
