@@ -176,7 +176,8 @@ def distance_local_global(X0, pairs, lengths, weights, *, lower=None, Q=None, ka
     return X
 
 
-def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30) -> np.ndarray:
+def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30, device=None,
+                      tuning=None) -> np.ndarray:
     """Push vertices apart under the as-rigid-as-possible (linear FE) energy of the surface.
 
     Minimises ``E_arap(X) - mu sum_i |x_i - c|^2 / 2`` where
@@ -196,6 +197,8 @@ def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30
     kappa : float
         ``mu = kappa * lambda_2(L)``, in ``[0, 1)``.
     iterations : int
+    device, tuning
+        Where the local step runs: see :func:`arap_edges_local_global`.
 
     Returns
     -------
@@ -206,10 +209,11 @@ def arap_local_global(V, F, *, X0=None, kappa: float = 0.3, iterations: int = 30
     i, j = E[:, 0], E[:, 1]
     Lc = cotan_laplacian(V, F).tocsr()
     w = -np.asarray(Lc[i, j]).ravel()
-    return arap_edges_local_global(V, E, w, X0=X0, kappa=kappa, iterations=iterations)
+    return arap_edges_local_global(V, E, w, X0=X0, kappa=kappa, iterations=iterations, device=device, tuning=tuning)
 
 
-def arap_edges_local_global(V, E, w, *, X0=None, kappa: float = 0.3, iterations: int = 30) -> np.ndarray:
+def arap_edges_local_global(V, E, w, *, X0=None, kappa: float = 0.3, iterations: int = 30, device=None,
+                            tuning=None) -> np.ndarray:
     """:func:`arap_local_global` over any element graph: edges ``E (e, 2)`` with stiffness weights ``w (e,)``.
 
     The surface row passes the cotangent weights of the triangles; the
@@ -217,7 +221,19 @@ def arap_edges_local_global(V, E, w, *, X0=None, kappa: float = 0.3, iterations:
     linear finite-element stiffness matrix of a tetrahedral mesh.  Negative
     weights are clamped to 0 (zero weights to ``1e-3`` of the mean), which
     keeps the system PSD.
+
+    The local step (rotations and the right-hand side) runs on ``device``
+    (:class:`canonforms.kernels.arap_local.ArapLocalStep`, float64); the
+    global step's prefactored sparse solve on the host.  On ``"cpu"`` with
+    ``tuning.host_on_cpu`` (:class:`canonforms.kernels.unfold.UnfoldTuning`),
+    or where Warp cannot compile CPU kernels, the local step is the
+    vectorised numpy one (:func:`best_rotations`): the same arithmetic.
     """
+    from ..kernels.arap_local import ArapLocalStep
+    from ..kernels.device import resolve_device
+    from ..kernels.unfold import UnfoldTuning, warp_cpu_compiles
+
+    tuning = tuning or UnfoldTuning()
     V = np.asarray(V, dtype=np.float64)
     n = len(V)
     E = np.asarray(E, dtype=np.int64)
@@ -229,18 +245,37 @@ def arap_edges_local_global(V, E, w, *, X0=None, kappa: float = 0.3, iterations:
     lu = _factor(S, kappa * fiedler_value(S))
     X = (V if X0 is None else np.asarray(X0, dtype=np.float64)).copy()
     X -= X.mean(axis=0)
-    dV = V[i] - V[j]
-    q = None
-    ne = len(E)
-    both = sp.csr_matrix((np.ones(2 * ne), (np.r_[i, j], np.r_[np.arange(ne), np.arange(ne)])), shape=(n, ne))
-    signed = sp.csr_matrix((np.r_[np.ones(ne), -np.ones(ne)], (np.r_[i, j], np.r_[np.arange(ne), np.arange(ne)])),
-                           shape=(n, ne))
+    dev = resolve_device(device)
+    if dev.is_warp and dev.name == "cpu" and (tuning.host_on_cpu or not warp_cpu_compiles()):
+        local = _HostArapLocal(V, E, w)
+    else:
+        Wm.sort_indices()
+        local = ArapLocalStep(V, Wm.indptr, Wm.indices, Wm.data, device=dev)
     for _ in range(int(iterations)):
-        dX = X[i] - X[j]
-        P = w[:, None, None] * dX[:, :, None] * dV[:, None, :]  # (e, 3, 3)
-        C = np.asarray(both @ P.reshape(ne, 9)).reshape(n, 3, 3)
-        R, q = best_rotations(C, q)
-        be = w[:, None] * np.einsum("eab,eb->ea", 0.5 * (R[i] + R[j]), dV)
-        X = lu.solve(np.asarray(signed @ be))
+        X = lu.solve(local.rhs(X))
         X -= X.mean(axis=0)
     return X
+
+
+class _HostArapLocal:
+    """The ARAP local step in numpy: :func:`best_rotations` of the edge covariances, then the right-hand side."""
+
+    def __init__(self, V, E, w):
+        n, ne = len(V), len(E)
+        self._i, self._j = E[:, 0], E[:, 1]
+        self._w = w
+        self._dV = V[self._i] - V[self._j]
+        e = np.arange(ne)
+        self._both = sp.csr_matrix((np.ones(2 * ne), (np.r_[self._i, self._j], np.r_[e, e])), shape=(n, ne))
+        self._signed = sp.csr_matrix((np.r_[np.ones(ne), -np.ones(ne)], (np.r_[self._i, self._j], np.r_[e, e])),
+                                     shape=(n, ne))
+        self._q = None
+
+    def rhs(self, X: np.ndarray) -> np.ndarray:
+        i, j, w, dV = self._i, self._j, self._w, self._dV
+        dX = X[i] - X[j]
+        P = w[:, None, None] * dX[:, :, None] * dV[:, None, :]  # (e, 3, 3)
+        C = np.asarray(self._both @ P.reshape(len(w), 9)).reshape(-1, 3, 3)
+        R, self._q = best_rotations(C, self._q)
+        be = w[:, None] * np.einsum("eab,eb->ea", 0.5 * (R[i] + R[j]), dV)
+        return np.asarray(self._signed @ be)

@@ -19,7 +19,8 @@ takes ``"tet"`` where the extra is importable, else ``"surface"``.
    local/global minimisation of the as-rigid-as-possible energy with
    linear FE weights (the surface's cotangent weights, or the tet mesh's
    stiffness matrix) minus ``mu`` times the spread,
-   ``mu = kappa * lambda_2`` of the stiffness matrix; on a tet mesh the
+   ``mu = kappa * lambda_2`` of the stiffness matrix (the local step on
+   ``device``, the prefactored global solve on the host); on a tet mesh the
    surface vertices are then read off their tets;
 2. the uniform scale that best restores the edge lengths;
 3. **constraint projection** by the projected-gradient kernel
@@ -93,9 +94,10 @@ def yusuf_form(V, F, *, volume: str = "auto", kappa: float = 0.6, global_iterati
     if volume == "tet":
         P, T = tetrahedralize(Vn, F)
         Et, wt = tet_edges_and_weights(P, T)
-        X = embed(Vn, P, T) @ arap_edges_local_global(P, Et, wt, kappa=kappa, iterations=global_iterations)
+        X = embed(Vn, P, T) @ arap_edges_local_global(P, Et, wt, kappa=kappa, iterations=global_iterations,
+                                                      device=device, tuning=tuning)
     else:
-        X = arap_local_global(Vn, F, kappa=kappa, iterations=global_iterations)
+        X = arap_local_global(Vn, F, kappa=kappa, iterations=global_iterations, device=device, tuning=tuning)
     X = X * edge_scale(X, edges.pairs, edges.lo)
     if max_polish is None:
         max_polish = polish_sweeps(len(X))
