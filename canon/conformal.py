@@ -52,10 +52,10 @@ import warnings
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components as _graph_components
 
 from .mesh import as_mesh_arrays, unique_edges
 from .operators import cotan_laplacian, symmetric_factor, vertex_areas
+from .validate import vertex_components
 
 __all__ = [
     "boundary_vertices",
@@ -120,12 +120,6 @@ def angle_defect(V, F) -> np.ndarray:
     return np.where(used, full - ang, 0.0)
 
 
-def _components(F: np.ndarray, n: int) -> tuple[int, np.ndarray]:
-    E = unique_edges(F)
-    A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
-    return _graph_components(A, directed=False)
-
-
 def conformal_factor(V, F, *, K=None, solver: str = "auto", device=None, rtol: float = 1e-10) -> np.ndarray:
     """The conformal factor ``phi (n,)`` of Ben-Chen & Gotsman (2008); see the module docstring.
 
@@ -171,28 +165,26 @@ def conformal_factor(V, F, *, K=None, solver: str = "auto", device=None, rtol: f
         if K.shape != (n,) or not np.all(np.isfinite(K)):
             raise ValueError(f"K must be ({n},) finite, got shape {K.shape}")
     area = vertex_areas(V, F)
-    n_comp, lab = _components(F, n)
-    used = np.bincount(F.ravel(), minlength=n) > 0
-    comp_area = np.bincount(lab, weights=area, minlength=n_comp)
-    comp_K = np.bincount(lab, weights=K, minlength=n_comp)
-    live = np.bincount(lab[used], minlength=n_comp) > 0
-    if np.any(live & (comp_area <= 0)):
+    n_comp, lab = vertex_components(F, n)  # -1: a vertex in no face (phi = 0, not solved for)
+    used = np.flatnonzero(lab >= 0)
+    lab_used = lab[used]
+    comp_area = np.bincount(lab_used, weights=area[used], minlength=n_comp)
+    comp_K = np.bincount(lab_used, weights=K[used], minlength=n_comp)
+    if np.any(comp_area <= 0):
         raise ValueError("a connected component has zero area (all its faces degenerate): no conformal factor")
-    safe_area = np.where(comp_area > 0, comp_area, 1.0)
-    KT = comp_K[lab] * area / safe_area[lab]
-    rhs = K - KT
+    rhs = K.copy()
+    rhs[used] -= comp_K[lab_used] * area[used] / comp_area[lab_used]
     L = cotan_laplacian(V, F).tocsr()
-    # pin the lowest vertex of every component (an isolated vertex pins itself)
-    pin = np.zeros(n, dtype=bool)
-    pin[np.unique(lab, return_index=True)[1]] = True
+    # pin the lowest vertex of every component (labels are numbered in that order)
+    pin = lab < 0
+    pin[used[np.unique(lab_used, return_index=True)[1]]] = True
     keep = np.flatnonzero(~pin)
     phi = np.zeros(n)
     if len(keep):
         phi[keep] = _solve_pinned(L[keep][:, keep], rhs[keep], solver, device, rtol)
     # zero area-weighted mean on every component
-    mean = np.bincount(lab, weights=area * phi, minlength=n_comp) / safe_area
-    phi -= mean[lab]
-    phi[~used] = 0.0
+    mean = np.bincount(lab_used, weights=area[used] * phi[used], minlength=n_comp) / comp_area
+    phi[used] -= mean[lab_used]
     if not np.all(np.isfinite(phi)):
         raise ValueError("the conformal-factor solve produced NaN/inf (degenerate Laplacian)")
     return phi
