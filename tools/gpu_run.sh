@@ -71,7 +71,7 @@ for s in "$@"; do
       done ;;
     rows_tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 270 \
              python3 -m pytest -q $NPAR -p no:cacheprovider tests/test_sparse_smacof.py tests/test_sparse_solve.py tests/test_euclidean.py \
-             tests/test_conformal.py tests/test_unfold.py tests/test_unfold_methods.py tests/test_fit.py \
+             tests/test_conformal.py tests/test_unfold.py tests/test_arap_local.py tests/test_unfold_methods.py tests/test_fit.py \
              tests/test_arap.py tests/test_segmentation.py tests/test_constrained_lian.py tests/test_skeleton.py \
              tests/test_skeleton_deform.py tests/test_skeleton_method.py tests/test_voxel.py tests/test_surf3d.py \
              tests/test_spatial_pyramid.py tests/test_order_free.py tests/test_tet.py tests/test_figures.py tests/test_messy_meshes.py 2>&1 | tee "$OUT/tests_rows_cuda.log" | tail -25 ;;
