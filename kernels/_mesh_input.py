@@ -1,16 +1,18 @@
-"""Validation of a triangle mesh handed to a kernel (private to ``canonforms``).
+"""Validation of a triangle mesh or a sparse graph handed to a kernel (private to ``canonforms``).
 
 One check for every kernel that takes ``(V, F)`` arrays: ``V`` real,
 ``(n, 3)`` and finite, ``F`` integer ``(m, 3)`` indexing rows of ``V``.  The
 arrays come back as contiguous ``float64`` / ``int64`` copies, so a kernel
-never sees a wrong dtype, a NaN or an out-of-range index.
+never sees a wrong dtype, a NaN or an out-of-range index.  One check for
+every kernel that gathers over a CSR structure (:func:`check_csr`): row
+pointers and column indices, returned as ``int32``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["check_mesh"]
+__all__ = ["check_mesh", "check_csr"]
 
 
 def check_mesh(V, F, *, max_coordinate: float | None = None, allow_empty: bool = True):
@@ -41,3 +43,16 @@ def check_mesh(V, F, *, max_coordinate: float | None = None, allow_empty: bool =
     if F.size and (F.min() < 0 or F.max() >= V.shape[0]):
         raise ValueError(f"F indexes vertices {int(F.min())}..{int(F.max())} but V has {V.shape[0]} rows")
     return V, F
+
+
+def check_csr(rowptr, idx, n: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(rowptr int32 (n + 1,), idx int32 (K,))`` of an ``n``-row CSR, or a ``ValueError`` naming ``what``."""
+    rowptr = np.ascontiguousarray(rowptr, dtype=np.int64)
+    idx = np.ascontiguousarray(idx, dtype=np.int64)
+    if rowptr.shape != (n + 1,) or rowptr[0] != 0 or np.any(np.diff(rowptr) < 0) or rowptr[-1] != len(idx):
+        raise ValueError(f"{what}: rowptr must be a non-decreasing ({n + 1},) array from 0 to {len(idx)}")
+    if len(idx) and (idx.min() < 0 or idx.max() >= n):
+        raise ValueError(f"{what}: column indices out of range [0, {n})")
+    if len(idx) >= 2**31:
+        raise ValueError(f"{what}: too many entries for int32 indices ({len(idx)})")
+    return rowptr.astype(np.int32), idx.astype(np.int32)

@@ -37,6 +37,7 @@ import functools
 
 import numpy as np
 
+from ._mesh_input import check_csr
 from .device import BackendUnavailableError, opencl_context, opencl_has_fp64, opencl_program, resolve_device, warp
 
 wp = warp()
@@ -168,21 +169,13 @@ class ArapLocalStep:
             raise ValueError(f"V must be (n, 3) with n >= 1, got shape {V.shape}")
         n = self.n = len(V)
         V = _points(V, n, "V")
-        rowptr = np.ascontiguousarray(rowptr, dtype=np.int64)
-        col = np.ascontiguousarray(col, dtype=np.int64)
-        if rowptr.shape != (n + 1,) or rowptr[0] != 0 or np.any(np.diff(rowptr) < 0) or rowptr[-1] != len(col):
-            raise ValueError(f"rowptr must be a non-decreasing ({n + 1},) array from 0 to {len(col)}")
-        if len(col) and (col.min() < 0 or col.max() >= n):
-            raise ValueError(f"column indices out of range [0, {n})")
-        if len(col) >= 2**31:
-            raise ValueError(f"too many entries for int32 indices ({len(col)})")
+        rowptr, col = check_csr(rowptr, col, n, "graph")
         w = np.asarray(w)
         if w.shape != col.shape or w.dtype.kind not in "fiu":
             raise ValueError(f"w must be a real ({len(col)},) array, got {w.dtype} {w.shape}")
         w = np.ascontiguousarray(w, dtype=np.float64)
         if not np.all(np.isfinite(w)):
             raise ValueError("w contains NaN/inf")
-        rowptr, col = rowptr.astype(np.int32), col.astype(np.int32)
         q0 = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (n, 1))
         if dev.is_warp:
             d = dev.warp_name

@@ -51,6 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._mesh_input import check_csr
 from .device import opencl_context, opencl_program, resolve_device, warp
 
 wp = warp()
@@ -213,18 +214,6 @@ def _cl_kernels(index: int, wg: int) -> dict:
     return {name: cl.Kernel(prg, name) for name in ("centroid", "ascent", "project", "project_cheb", "violation")}
 
 
-def _csr_i32(rowptr, idx, n: int, what: str):
-    rowptr = np.ascontiguousarray(rowptr, dtype=np.int64)
-    idx = np.ascontiguousarray(idx, dtype=np.int64)
-    if rowptr.shape != (n + 1,) or rowptr[0] != 0 or np.any(np.diff(rowptr) < 0) or rowptr[-1] != len(idx):
-        raise ValueError(f"{what}: rowptr must be a non-decreasing ({n + 1},) array from 0 to {len(idx)}")
-    if len(idx) and (idx.min() < 0 or idx.max() >= n):
-        raise ValueError(f"{what}: column indices out of range [0, {n})")
-    if len(idx) >= 2**31:
-        raise ValueError(f"{what}: too many entries for int32 indices ({len(idx)})")
-    return rowptr.astype(np.int32), idx.astype(np.int32)
-
-
 def _f32(a, shape, what: str) -> np.ndarray:
     a = np.asarray(a)
     if a.shape != shape:
@@ -282,12 +271,12 @@ class UnfoldKernel:
         A.sort_indices()
         if not np.all(np.isfinite(A.data)):
             raise ValueError("A contains NaN/inf")
-        arp, acol = _csr_i32(A.indptr, A.indices, n, "A")
+        arp, acol = check_csr(A.indptr, A.indices, n, "A")
         aval = A.data.astype(np.float32)
         B = np.zeros((n, 3), np.float32) if B is None else _f32(B, (n, 3), "B")
         if not np.all(np.isfinite(B)):
             raise ValueError("B contains NaN/inf")
-        crp, cnbr = _csr_i32(rowptr, nbr, n, "constraints")
+        crp, cnbr = check_csr(rowptr, nbr, n, "constraints")
         K = len(cnbr)
         lo, hi, w = (_f32(v, (K,), name) for v, name in ((lo, "lo"), (hi, "hi"), (w, "w")))
         if K and (not np.all(np.isfinite(lo)) or lo.min() <= 0):
