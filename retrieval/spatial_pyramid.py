@@ -30,7 +30,9 @@ Vocabulary: the pooled descriptors of the fitted shapes are put in a canonical
 order first (:func:`~canonforms.retrieval.features.order_free_rows`), so the
 vocabulary does not depend on the order of the input meshes; k-means is
 scipy's ``kmeans2`` with k-means++ seeding from ``random_state``, on at most
-``max_pool`` descriptors drawn from that order.  ``n_codebooks > 1`` fits that
+``max_pool`` descriptors drawn by content
+(:func:`~canonforms.retrieval.features.content_sample`, so a changed
+descriptor changes the subsample by at most itself).  ``n_codebooks > 1`` fits that
 many vocabularies (seeds ``random_state + i``) and keeps every distance matrix
 in ``distance_matrices_`` so that tables can report the mean and spread.
 
@@ -59,7 +61,7 @@ import numpy as np
 
 from canonforms.canon.mesh import Mesh
 
-from .features import check_meshes, order_free_rows
+from .features import check_meshes, content_sample, order_free_rows
 from .pose import normalise, pca_rotation
 from .surf3d import Surf3DFeatures, Surf3DParams, surf3d_features
 
@@ -228,8 +230,8 @@ class SpatialPyramid3D:
             warnings.warn(msg, RuntimeWarning, stacklevel=3)
             logging.getLogger(__name__).warning(msg)
         if X.shape[0] > self.max_pool:
-            # evenly spaced rows of the canonical order: an order-free subsample
-            X = X[np.linspace(0, X.shape[0] - 1, self.max_pool).astype(np.int64)]
+            # drawn by content: order-free, and a changed descriptor changes the subsample by at most that row
+            X = X[content_sample(X, self.max_pool, 0)]
         self.vocabularies_ = []
         for c in range(self.n_codebooks):
             rng = np.random.default_rng(self.random_state + c)
