@@ -49,6 +49,7 @@ lower bound, which is the rest length for an equality constraint).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -475,13 +476,14 @@ def unfold(X0, constraints: DistanceConstraints, *, A: sp.spmatrix | None = None
                 last = v
         for _ in range(settle):
             X = proj.sweep(X, omega)
-        from ..kernels.unfold import chebyshev_weights
+        from ..kernels.unfold import chebyshev_sequence
 
         pol = _HostProjector(hard, n)
         done, viol, prev = 0, pol.violation(X), X
+        weights = chebyshev_sequence(rho) if rho > 0 else itertools.repeat(1.0)
         while viol > tol and done < max_polish:
             s = min(every, max_polish - done)
-            for wc in (chebyshev_weights(s, rho, done) if rho > 0 else np.ones(s)):
+            for wc in itertools.islice(weights, s):
                 prev, X = X, prev + wc * (pol.sweep(X, w_pol) - prev)
             done += s
             viol = pol.violation(X)

@@ -47,6 +47,7 @@ Kernels do not allocate or validate; :class:`UnfoldKernel` does.
 from __future__ import annotations
 
 import functools
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,27 +58,38 @@ from .device import opencl_context, opencl_program, resolve_device, warp
 wp = warp()
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["UnfoldTuning", "UnfoldKernel", "warp_cpu_compiles", "chebyshev_weights", "CHEB_DELAY"]
+__all__ = ["UnfoldTuning", "UnfoldKernel", "warp_cpu_compiles", "chebyshev_sequence", "chebyshev_weights",
+           "CHEB_DELAY"]
 
 #: plain sweeps before the Chebyshev weights start (Wang 2015 waits for the iteration to settle)
 CHEB_DELAY = 10
 
 
-def chebyshev_weights(count: int, rho: float, start: int = 0) -> np.ndarray:
-    """The weights ``w_k`` of sweeps ``start .. start + count - 1`` of a Chebyshev semi-iteration.
+def chebyshev_sequence(rho: float):
+    """The weights ``w_0, w_1, ...`` of a Chebyshev semi-iteration, as an endless iterator.
 
     ``w_k = 1`` for ``k < CHEB_DELAY``; ``w = 2 / (2 - rho^2)`` at ``k = CHEB_DELAY``;
     then ``w <- 4 / (4 - rho^2 w)`` (tends to ``2 / (1 + sqrt(1 - rho^2))``).
-    ``rho = 0`` gives all ones (plain sweeps).
+    ``rho = 0`` gives all ones (plain sweeps).  A solver that checks its
+    residual every few sweeps takes the next weights from one iterator, so
+    the sequence is computed once, however long the run.
     """
     if not 0.0 <= rho < 1.0:
         raise ValueError(f"rho must lie in [0, 1), got {rho}")
-    out = np.ones(start + count)
-    w = 1.0
-    for k in range(CHEB_DELAY, start + count):
-        w = 2.0 / (2.0 - rho * rho) if k == CHEB_DELAY else 4.0 / (4.0 - rho * rho * w)
-        out[k] = w
-    return out[start:]
+    return _chebyshev(float(rho))
+
+
+def _chebyshev(rho: float):
+    yield from itertools.repeat(1.0, CHEB_DELAY)
+    w = 2.0 / (2.0 - rho * rho)
+    while True:
+        yield w
+        w = 4.0 / (4.0 - rho * rho * w)
+
+
+def chebyshev_weights(count: int, rho: float) -> np.ndarray:
+    """The first ``count`` weights of :func:`chebyshev_sequence`, ``(count,) float64``."""
+    return np.fromiter(itertools.islice(chebyshev_sequence(rho), count), dtype=np.float64, count=count)
 
 
 def warp_cpu_compiles() -> bool:
@@ -397,11 +409,11 @@ class UnfoldKernel:
         done, v = 0, self.violation()
         if rho > 0 and v > tol and max_sweeps > 0:
             self._copy_current_to_prev()
-            weights = chebyshev_weights(max_sweeps, rho).tolist()
+            weights = chebyshev_sequence(rho)
         while v > tol and done < max_sweeps:
             s = min(self.tuning.check_every, max_sweeps - done)
             if rho > 0:
-                for wc in weights[done:done + s]:
+                for wc in itertools.islice(weights, s):
                     self._sweep_cheb(omega, wc)
             else:
                 self.project(s, omega)
