@@ -38,6 +38,7 @@ import functools
 import numpy as np
 
 from ._mesh_input import check_csr
+from .sparse_pairs import check_points
 from .device import BackendUnavailableError, opencl_context, opencl_has_fp64, opencl_program, resolve_device, warp
 
 wp = warp()
@@ -132,16 +133,6 @@ def _cl_kernels(index: int) -> dict:
     return {name: cl.Kernel(prg, name) for name in ("rotations", "rhs")}
 
 
-def _points(a, n: int, what: str) -> np.ndarray:
-    a = np.asarray(a)
-    if a.shape != (n, 3) or a.dtype.kind not in "fiu" or a.dtype == np.bool_:
-        raise ValueError(f"{what} must be a real ({n}, 3) array, got {a.dtype} {a.shape}")
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{what} contains NaN/inf")
-    return a
-
-
 class ArapLocalStep:
     """The ARAP local step of one weighted graph resident on a device; see the module docstring.
 
@@ -168,7 +159,7 @@ class ArapLocalStep:
         if V.ndim != 2 or V.shape[1] != 3 or len(V) < 1:
             raise ValueError(f"V must be (n, 3) with n >= 1, got shape {V.shape}")
         n = self.n = len(V)
-        V = _points(V, n, "V")
+        V = np.ascontiguousarray(check_points(V, n, "V"), dtype=np.float64)
         rowptr, col = check_csr(rowptr, col, n, "graph")
         w = np.asarray(w)
         if w.shape != col.shape or w.dtype.kind not in "fiu":
@@ -209,10 +200,10 @@ class ArapLocalStep:
     def rhs(self, X) -> np.ndarray:
         """The rotations of ``X`` (kept for the next call) and the global step's ``b``, ``(n, 3) float64``."""
         n = self.n
-        X = _points(X, n, "X")
+        X = np.ascontiguousarray(check_points(X, n, "X"), dtype=np.float64)
         if self.device.is_warp:
             d = self.device.warp_name
-            wp.copy(self._X, wp.array(X, dtype=wp.vec3d, device="cpu"))
+            self._X.assign(X)
             wp.launch(_rotations, dim=n, inputs=[self._X, self._V, *self._G, self._q, self._R], device=d)
             wp.launch(_rhs, dim=n, inputs=[self._V, *self._G, self._R, self._b], device=d)
             return self._b.numpy().reshape(n, 3).astype(np.float64, copy=False)

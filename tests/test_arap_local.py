@@ -88,7 +88,7 @@ def test_bad_input_is_refused():
     with pytest.raises(ValueError, match="NaN"):
         ArapLocalStep(V, W.indptr, W.indices, np.full_like(W.data, np.nan), device="cpu")
     K = ArapLocalStep(V, W.indptr, W.indices, W.data, device="cpu")
-    with pytest.raises(ValueError, match=r"X must be a real \(42, 3\)"):
+    with pytest.raises(ValueError, match=r"X must be \(42, 3\), got shape \(41, 3\)"):
         K.rhs(V[:-1])
     with pytest.raises(ValueError, match="X contains NaN"):
         K.rhs(np.full_like(V, np.nan))
