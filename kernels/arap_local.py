@@ -81,11 +81,7 @@ def _rotations(X: wp.array(dtype=wp.vec3d), V: wp.array(dtype=wp.vec3d), rowptr:
     xz = S[2, 0]
     yz = S[2, 1]
     zz = S[2, 2]
-    sq = wp.float64(0.0)
-    for a in range(3):
-        for c in range(3):
-            sq = sq + S[a, c] * S[a, c]
-    sigma = wp.float64(2.0) * wp.sqrt(sq)
+    sigma = wp.float64(2.0) * wp.sqrt(wp.ddot(S, S))
     B = wp.mat44d(xx + yy + zz + sigma, yz - zy, zx - xz, xy - yx,
                   yz - zy, xx - yy - zz + sigma, xy + yx, zx + xz,
                   zx - xz, xy + yx, -xx + yy - zz + sigma, yz + zy,
