@@ -60,7 +60,8 @@ import numpy as np
 
 from canonforms.canon.mesh import Mesh
 
-from .features import Codebook, check_meshes, mirror_descriptors, order_free_rows
+from .features import Codebook, check_meshes, mirror_descriptors
+from .vocabulary import order_free_rows
 from .pose import POSE_METHODS, Pose, pose_normalise
 from .views import N_VIEWS, rotation_permutations, symmetry_permutations, view_directions, view_frames
 
@@ -115,7 +116,7 @@ class CMBOF:
     random_state : int
         Seeds the codebook and the rectilinearity restarts.  The codebook is
         drawn from the pooled descriptors in a canonical order
-        (:func:`~canonforms.retrieval.features.order_free_rows`), so it does
+        (:func:`~canonforms.retrieval.vocabulary.order_free_rows`), so it does
         not depend on the order of the fitted meshes.
     progress : bool
         Show tqdm progress bars.

@@ -26,6 +26,8 @@ import numpy as np
 
 from canonforms.canon.mesh import Mesh
 
+from .vocabulary import content_kmeans, content_sample
+
 __all__ = [
     "SIFT_DEFAULTS",
     "depth_to_uint8",
@@ -34,8 +36,6 @@ __all__ = [
     "mirror_permutation",
     "mirror_descriptors",
     "Codebook",
-    "order_free_rows",
-    "content_sample",
     "check_meshes",
 ]
 
@@ -300,91 +300,6 @@ def _as_descriptors(X, name="descriptors") -> np.ndarray:
     return X
 
 
-def _row_hashes(B: np.ndarray) -> np.ndarray:
-    """``(M,) uint64``: ``sum_j byte_j * W_j mod 2^64`` of each row of the byte matrix ``B``."""
-    # fixed odd multipliers (wrap-around is intended)
-    W = np.random.default_rng(0x5EED).integers(1, 2**63 - 1, size=B.shape[1], dtype=np.uint64) | np.uint64(1)
-    h = np.empty(B.shape[0], np.uint64)
-    for s in range(0, B.shape[0], _BLOCK * 16):
-        h[s:s + _BLOCK * 16] = (B[s:s + _BLOCK * 16].astype(np.uint64) * W[None]).sum(1, dtype=np.uint64)
-    return h
-
-
-def _splitmix64(x: np.ndarray) -> np.ndarray:
-    """The splitmix64 finaliser, element-wise on ``uint64`` (a bijection that scatters every bit)."""
-    x = x + np.uint64(0x9E3779B97F4A7C15)
-    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return x ^ (x >> np.uint64(31))
-
-
-def order_free_rows(X) -> np.ndarray:
-    """The rows of ``X`` in a canonical order that depends only on their multiset.
-
-    Pooled descriptors are concatenated in the order of the input shapes; a
-    codebook drawn from (or k-means seeded on) that pool would change with it.
-    Sorting the rows by a 64-bit hash of their bytes, ties by the row contents,
-    makes the pool -- and every codebook drawn from it with a given seed --
-    independent of the input order.
-
-    Parameters
-    ----------
-    X : (M, d) array
-
-    Returns
-    -------
-    Y : (M, d) array, same dtype
-        A row permutation of ``X``; equal rows are adjacent (their relative
-        order is immaterial).
-    """
-    X = np.ascontiguousarray(X)
-    if X.ndim != 2:
-        raise ValueError(f"X must be (M, d), got shape {X.shape}")
-    if X.shape[0] < 2:
-        return X.copy()
-    B = X.view(np.uint8).reshape(X.shape[0], -1)
-    h = _row_hashes(B)
-    order = np.argsort(h, kind="stable")
-    hs = h[order]
-    dup = np.flatnonzero(hs[1:] == hs[:-1])
-    if dup.size:
-        # equal hashes: order each run by the row bytes, so colliding distinct rows are ordered too
-        bounds = np.flatnonzero(np.concatenate([[True], hs[1:] != hs[:-1], [True]]))
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            if b - a > 1:
-                seg = order[a:b]
-                keys = B[seg].T[::-1]
-                order[a:b] = seg[np.lexsort(keys)]
-    return X[order]
-
-
-def content_sample(X, k: int, seed: int) -> np.ndarray:
-    """Indices of ``k`` rows of ``X`` drawn uniformly without replacement, by their content.
-
-    Each row gets the key ``splitmix64(hash(row) ^ splitmix64(seed))`` and the
-    ``k`` rows of smallest key are taken (bottom-k sampling: for a fixed seed
-    every ``k``-subset of distinct rows is equally likely over the hash).  A
-    row's key depends on its own bytes and the seed only, so the sample does
-    not depend on the order of the rows, and changing, adding or removing
-    one row changes the sample by at most that row -- unlike drawing
-    positions, where one changed row shifts the positions of all the rows
-    after it.  Equal rows have equal keys (ties: lower index first).
-
-    Returns
-    -------
-    idx : (k,) int64, sorted
-    """
-    X = np.ascontiguousarray(X)
-    if X.ndim != 2:
-        raise ValueError(f"X must be (M, d), got shape {X.shape}")
-    k = int(k)
-    if not 0 <= k <= X.shape[0]:
-        raise ValueError(f"cannot sample {k} of {X.shape[0]} rows")
-    h = _row_hashes(X.view(np.uint8).reshape(X.shape[0], -1))
-    key = _splitmix64(h ^ _splitmix64(np.array([int(seed) & (2**64 - 1)], dtype=np.uint64)))
-    return np.sort(np.argsort(key, kind="stable")[:k])
-
-
 @dataclass(frozen=True, eq=False)
 class Codebook:
     """A visual vocabulary: ``words (K, 128) float32``.
@@ -431,11 +346,11 @@ class Codebook:
         method : {"random", "kmeans"}
             ``"random"``: ``K`` rows drawn uniformly without
             replacement, as in Pickup et al.'s public code (drawn by content,
-            :func:`content_sample`: a changed descriptor changes the codebook
+            :func:`~canonforms.retrieval.vocabulary.content_sample`: a changed descriptor changes the codebook
             by at most that row).  ``"kmeans"``:
             cluster centres of mini-batch k-means (scikit-learn's
             ``MiniBatchKMeans``, an optional dependency: the ``test``/``bench``
-            extras; without it ``scipy.cluster.vq.kmeans2``), the usual choice
+            extras; without it :func:`~canonforms.retrieval.vocabulary.content_kmeans`), the usual choice
             (Lian et al. trained k-means on a separate set).
         random_state : int or None
             Seed; the same seed and input give the same codebook.
@@ -465,9 +380,7 @@ class Codebook:
             try:
                 from sklearn.cluster import MiniBatchKMeans
             except ImportError:
-                from scipy.cluster.vq import kmeans2
-
-                centres, _ = kmeans2(Xf.astype(np.float64), n_words, iter=max_iter, minit="++", seed=rng)
+                centres = content_kmeans(Xf, n_words, int(rng.integers(2**63 - 1)), iterations=max_iter)
                 return cls(centres.astype(np.float32), method="kmeans")
             seed = int(rng.integers(2**31 - 1))
             km = MiniBatchKMeans(

@@ -26,13 +26,17 @@ numbers of keypoints compare, ``s(a, a) = 1`` is the maximum
 (``k(a, b) <= min(k(a, a), k(b, b))``), and the distance is ``1 - s``.  A shape
 without keypoints is at distance 1 from every other shape and 0 from itself.
 
-Vocabulary: the pooled descriptors of the fitted shapes are put in a canonical
-order first (:func:`~canonforms.retrieval.features.order_free_rows`), so the
-vocabulary does not depend on the order of the input meshes; k-means is
-scipy's ``kmeans2`` with k-means++ seeding from ``random_state``, on at most
-``max_pool`` descriptors drawn by content
-(:func:`~canonforms.retrieval.features.content_sample`, so a changed
-descriptor changes the subsample by at most itself).  ``n_codebooks > 1`` fits that
+Vocabulary: k-means of the pooled descriptors of the fitted shapes, every
+draw keyed by the descriptors' content (:mod:`~canonforms.retrieval.vocabulary`):
+the pool in a canonical order (:func:`~canonforms.retrieval.vocabulary.order_free_rows`),
+at most ``max_pool`` of them drawn by content
+(:func:`~canonforms.retrieval.vocabulary.content_sample`), and k-means++
+seeding as an exponential race over the rows
+(:func:`~canonforms.retrieval.vocabulary.content_kmeans`, seed
+``random_state``) before ``kmeans_iter`` Lloyd iterations.  So the vocabulary
+does not depend on the order of the input meshes, and descriptors that move
+by rounding (a canonical form recomputed by another factorisation) leave the
+seeding as it was.  ``n_codebooks > 1`` fits that
 many vocabularies (seeds ``random_state + i``) and keeps every distance matrix
 in ``distance_matrices_`` so that tables can report the mean and spread.
 
@@ -61,7 +65,8 @@ import numpy as np
 
 from canonforms.canon.mesh import Mesh
 
-from .features import check_meshes, content_sample, order_free_rows
+from .features import check_meshes
+from .vocabulary import content_kmeans, content_sample, order_free_rows
 from .pose import normalise, pca_rotation
 from .surf3d import Surf3DFeatures, Surf3DParams, surf3d_features
 
@@ -216,8 +221,6 @@ class SpatialPyramid3D:
         return feats
 
     def _fit_vocabularies(self, feats) -> None:
-        from scipy.cluster.vq import kmeans2
-
         pool = [f.descriptors for f in feats if f.descriptors.shape[0]]
         if not pool:
             raise ValueError("no 3D SURF keypoints were found in any fitted shape")
@@ -232,11 +235,10 @@ class SpatialPyramid3D:
         if X.shape[0] > self.max_pool:
             # drawn by content: order-free, and a changed descriptor changes the subsample by at most that row
             X = X[content_sample(X, self.max_pool, 0)]
-        self.vocabularies_ = []
-        for c in range(self.n_codebooks):
-            rng = np.random.default_rng(self.random_state + c)
-            centres, _ = kmeans2(X.astype(np.float64), self.n_words_, iter=self.kmeans_iter, minit="++", seed=rng)
-            self.vocabularies_.append(centres.astype(np.float32))
+        self.vocabularies_ = [
+            content_kmeans(X, self.n_words_, self.random_state + c, iterations=self.kmeans_iter).astype(np.float32)
+            for c in range(self.n_codebooks)
+        ]
 
     def _pyramids(self, feats, vocab) -> tuple:
         """CSR pyramids ``(indptr, bins, counts)`` and the per-entry level weights."""

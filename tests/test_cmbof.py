@@ -87,29 +87,6 @@ def test_codebook_random_is_deterministic(rng):
     assert {w.tobytes() for w in a.words.astype(np.uint8)} <= {x.tobytes() for x in X}
 
 
-def test_content_sample_is_stable_order_free_and_uniform(rng):
-    from canonforms.retrieval.features import content_sample
-
-    X = _descs(rng, 2000)
-    idx = content_sample(X, 100, seed=7)
-    assert idx.shape == (100,) and np.all(np.diff(idx) > 0)
-    picked = {X[i].tobytes() for i in idx}
-    # order-free: a permutation of the rows picks the same rows
-    perm = rng.permutation(len(X))
-    assert {X[perm][i].tobytes() for i in content_sample(X[perm], 100, seed=7)} == picked
-    # stable: changing one row changes the sample by at most that row (a position draw changes most of it)
-    Y = X.copy()
-    Y[5] = 255 - Y[5]
-    other = {Y[i].tobytes() for i in content_sample(Y, 100, seed=7)}
-    assert len(picked - other) <= 1 and len(other - picked) <= 1
-    assert {X[i].tobytes() for i in content_sample(X, 100, seed=8)} != picked
-    # uniform: over seeds every row is taken about k / M of the time
-    counts = np.zeros(len(X))
-    for s in range(200):
-        counts[content_sample(X, 100, seed=s)] += 1
-    assert abs(counts.mean() - 10.0) < 1e-9 and counts.std() < 2 * np.sqrt(10.0)
-
-
 @pytest.mark.slow
 def test_codebook_kmeans_is_deterministic(rng):
     X = np.concatenate([_descs(rng, 200) // 4 + 64 * k for k in range(3)]).astype(np.uint8)

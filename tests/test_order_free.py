@@ -6,22 +6,8 @@ import numpy as np
 import pytest
 
 from canonforms.retrieval import CMBOF
-from canonforms.retrieval.features import order_free_rows
 from conftest import BACKENDS
 from meshes import bumpy
-
-
-def test_order_free_rows_is_a_permutation_independent_of_order(rng):
-    X = rng.integers(0, 4, (500, 6)).astype(np.uint8)  # many duplicate rows
-    Y = order_free_rows(X)
-    assert Y.dtype == X.dtype and Y.shape == X.shape
-    np.testing.assert_array_equal(np.sort(Y.view("V6").ravel()), np.sort(X.view("V6").ravel()))
-    for _ in range(3):
-        np.testing.assert_array_equal(order_free_rows(X[rng.permutation(500)]), Y)
-    F = rng.normal(size=(50, 162)).astype(np.float32)
-    np.testing.assert_array_equal(order_free_rows(F[::-1]), order_free_rows(F))
-    with pytest.raises(ValueError, match=r"\(M, d\)"):
-        order_free_rows(np.zeros(3))
 
 
 @pytest.mark.parametrize("codebook", ["random", "kmeans"])
