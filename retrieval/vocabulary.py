@@ -79,6 +79,18 @@ def _mix(seed: int) -> np.uint64:
     return _splitmix64(np.array([int(seed) & _MASK], dtype=np.uint64))[0]
 
 
+def _quantised(B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q (rows, d) int64, e (rows,) int64)``: ``Q = rint(B * 2^(KEY_BITS - e))``, ``|row max|`` in ``[2^(e-1), 2^e)``."""
+    if B.dtype.kind in "iub" and B.dtype.itemsize < 8:
+        Bi = B.astype(np.int64)
+        e = np.frexp(np.abs(Bi).max(1, initial=0).astype(np.float64))[1].astype(np.int64)
+        if e.max(initial=0) <= KEY_BITS:  # exact as a left shift: the same integers as the float path
+            return Bi << (KEY_BITS - e)[:, None], e
+    B = B.astype(np.float64)
+    e = np.frexp(np.abs(B).max(1, initial=0.0))[1].astype(np.int64)
+    return np.rint(np.ldexp(B, (KEY_BITS - e)[:, None])).astype(np.int64), e
+
+
 def row_keys(X) -> np.ndarray:
     """``(M,) uint64``: a hash of each row of ``X`` quantised to ``KEY_BITS`` bits below its largest magnitude.
 
@@ -93,10 +105,8 @@ def row_keys(X) -> np.ndarray:
     W = np.random.default_rng(0x5EED).integers(1, 2**63 - 1, size=X.shape[1] + 1, dtype=np.uint64) | np.uint64(1)
     h = np.empty(X.shape[0], np.uint64)
     for s in range(0, X.shape[0], _ROWS):
-        B = X[s:s + _ROWS].astype(np.float64)
-        _, e = np.frexp(np.abs(B).max(1, initial=0.0))  # largest magnitude in [2^(e-1), 2^e)
-        Q = np.rint(np.ldexp(B, (KEY_BITS - e)[:, None])).astype(np.int64).view(np.uint64)
-        h[s:s + _ROWS] = (Q * W[None, :-1]).sum(1, dtype=np.uint64) + e.astype(np.int64).view(np.uint64) * W[-1]
+        Q, e = _quantised(X[s:s + _ROWS])
+        h[s:s + _ROWS] = (Q.view(np.uint64) * W[None, :-1]).sum(1, dtype=np.uint64) + e.view(np.uint64) * W[-1]
     return h
 
 
