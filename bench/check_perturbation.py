@@ -2,6 +2,7 @@
 
     python bench/check_perturbation.py                          # CM-BOF and 3DSP on the synthetic originals
     python bench/check_perturbation.py --frameworks cmbof --draws 4 --scale 1e-13
+    python bench/check_perturbation.py --frameworks pose --draws 3   # CM-BOF's pose normalisation alone
 
 Runs each retrieval framework (class defaults, ``--seeds`` codebook seeds,
 ``random_state=0``) on the built-in ``synthetic`` data set as loaded, and
@@ -11,7 +12,10 @@ factorisations of the same system leave in a canonical form).  For each run
 it prints NN, FT and DCG (``canonforms.retrieval.metrics.evaluate``) per seed
 and their mean, and at the end the largest change of the mean over the
 perturbed runs.  A difference between two rows of a table that is smaller
-than that change is not a ranking.
+than that change is not a ranking.  ``pose`` runs CM-BOF's pose normalisation
+(:func:`~canonforms.retrieval.pose.pose_normalise`, class defaults) alone and
+reports, per draw, the shapes whose posed vertices moved by more than 1e-9
+and those whose candidate (PCA or rectilinearity) changed.
 """
 
 from __future__ import annotations
@@ -20,6 +24,29 @@ import argparse
 import time
 
 import numpy as np
+
+
+def _perturbed(meshes, draw, scale):
+    rng = np.random.default_rng(draw)
+    return [m.with_vertices(m.vertices * (1 + scale * rng.standard_normal(m.vertices.shape))) for m in meshes]
+
+
+def _poses(ds, args):
+    from canonforms.retrieval.pose import pose_normalise
+
+    ref = [pose_normalise(m, device=args.device) for m in ds.meshes]
+    for draw in range(1, args.draws + 1):
+        moved, switched = [], []
+        for m, (a, pa) in zip(_perturbed(ds.meshes, draw, args.scale), ref):
+            b, pb = pose_normalise(m, device=args.device)
+            d = float(np.abs(a.V - b.V).max())
+            if pa.method != pb.method:
+                switched.append(f"{m.name} ({pa.method} -> {pb.method})")
+            elif d > 1e-9:
+                moved.append((d, m.name))
+        worst = max(moved)[0] if moved else 0.0
+        print(f"pose draw {draw}: {len(moved)} of {len(ref)} shapes moved by more than 1e-9 (largest {worst:.1e}), "
+              f"{len(switched)} switched candidate" + (": " + ", ".join(switched) if switched else ""), flush=True)
 
 
 def main(argv=None):
@@ -39,15 +66,16 @@ def main(argv=None):
     ds = load_dataset("synthetic")
     print(f"synthetic: {len(ds.meshes)} models, {ds.meshes[0].n_vertices} vertices (first); scale {args.scale:g}")
     for key in (k.strip() for k in args.frameworks.split(",") if k.strip()):
+        if key == "pose":
+            _poses(ds, args)
+            continue
         if key not in classes:
-            raise SystemExit(f"unknown framework {key!r} (cmbof, 3dsp)")
+            raise SystemExit(f"unknown framework {key!r} (cmbof, 3dsp, pose)")
         means = []
         for draw in range(args.draws + 1):
             meshes = ds.meshes
             if draw:
-                rng = np.random.default_rng(draw)
-                meshes = [m.with_vertices(m.vertices * (1 + args.scale * rng.standard_normal(m.vertices.shape)))
-                          for m in meshes]
+                meshes = _perturbed(meshes, draw, args.scale)
             t0 = time.perf_counter()
             fw = classes[key](device=args.device, progress=False, random_state=0, n_codebooks=args.seeds)
             fw.distance_matrix(meshes)

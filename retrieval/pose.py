@@ -61,12 +61,21 @@ SCORERS = ("auto", "numpy", "device")
 
 # rectilinearity search schedule: the subset compass search stops at this step
 # (rad); the polish sharpens the smoothing through these deltas (relative to
-# the mean face-normal length) with at most this many Newton steps each
+# the mean face-normal length), each level's Newton iteration run to convergence
+# (at most this many steps).  Sharper levels are ill-conditioned (the smoothed
+# objective nearly piecewise linear): a rounding-level change of the shape moves
+# their converged rotation by up to about 1e-6, against 1e-10 at 1e-4.
 _SUBSET_MIN_STEP = 1e-2
 _COARSE_FACES = 512  # faces of the subset that rank the candidates
-_NEWTON_DELTAS = (1e-2, 1e-3, 1e-4, 1e-6, 1e-8)
-_NEWTON_ITERS = 6
+_NEWTON_DELTAS = (1e-2, 1e-3, 1e-4)
+_NEWTON_ITERS = 30
 _NEWTON_HALVINGS = 12  # step halvings before a Newton level gives up
+_NEWTON_EIG_FLOOR = 1e-3  # Hessian eigenvalues floored at this fraction of the largest (see _saddle_free_step)
+_NEWTON_MAX_STEP = 2 * _SUBSET_MIN_STEP  # longest polish step (rad): the compass search left it within its step
+# relative score gap below which the search's choices count as ties, broken by a fixed order: far
+# above the float32 scores' rounding (about 1e-7), so a rounding-level change of the shape leaves
+# every choice, and so the pose, as it was
+_TIE_RTOL = 1e-5
 
 
 def _check(V, F):
@@ -397,8 +406,10 @@ def _pattern_search(N, R0, step, min_step, max_iter=200, score=None):
 
     Every iteration scores all 26 stencil moves ``exp(step d) R`` of every
     start in one product; a start moves to its best move when that lowers its
-    score, otherwise its step halves; it stops when the step is below
-    ``min_step``.  Derivative-free: the objective is piecewise linear.
+    score by more than ``_TIE_RTOL`` (relative), otherwise its step halves;
+    moves within ``_TIE_RTOL`` of the best tie, and the first in stencil order
+    wins.  It stops when the step is below ``min_step``.  Derivative-free: the
+    objective is piecewise linear.
     ``score`` (``R (k, 3, 3) -> (k,)``, e.g. a device scorer holding ``N``)
     replaces ``_scores(N, R)``.
     """
@@ -416,8 +427,9 @@ def _pattern_search(N, R0, step, min_step, max_iter=200, score=None):
         moves = _rotvec_matrices((h[live, None, None] * D[None]).reshape(-1, 3)).reshape(live.size, 26, 3, 3)
         cand = moves @ R[live, None]  # (l, 26, 3, 3)
         fc = score(cand.reshape(-1, 3, 3)).reshape(live.size, 26)
-        j = fc.argmin(axis=1)
-        better = fc[np.arange(live.size), j] < f[live]
+        tie = _TIE_RTOL * np.abs(f[live])
+        j = np.argmax(fc <= (fc.min(axis=1) + tie)[:, None], axis=1)  # first move tied with the best
+        better = fc[np.arange(live.size), j] < f[live] - tie
         mv = live[better]
         R[mv] = cand[better, j[better]]
         f[mv] = fc[better, j[better]]
@@ -425,17 +437,36 @@ def _pattern_search(N, R0, step, min_step, max_iter=200, score=None):
     return R, f
 
 
+def _saddle_free_step(H, g):
+    """``-|H|^-1 g`` with the eigenvalues of ``|H|`` floored, the step at most ``_NEWTON_MAX_STEP`` long.
+
+    ``|H| = V diag(max(|lambda_i|, _NEWTON_EIG_FLOOR * max|lambda|)) V^T`` for
+    ``H = V diag(lambda) V^T``: a continuous function of ``H`` (unlike
+    ``H^-1``, which jumps where an eigenvalue crosses zero, as it does on the
+    smoothed objective's kinks), always a descent direction, and the same as
+    Newton's step where ``H`` is well positive definite.
+    """
+    lam, Vh = np.linalg.eigh(H)
+    a = np.abs(lam)
+    a = np.maximum(a, _NEWTON_EIG_FLOOR * (a.max() or 1.0))
+    w = -(Vh @ ((Vh.T @ g) / a))
+    n = float(np.sqrt(w @ w))
+    return w * (_NEWTON_MAX_STEP / n) if n > _NEWTON_MAX_STEP else w
+
+
 def _smooth_newton(N, R, deltas, n_iter, tol):
     """Polish ``R`` on all faces: Newton's method on smoothed objectives, sharpened in turn.
 
     ``|x|`` is replaced by ``sqrt(x^2 + delta^2)`` (``delta`` relative to the
     mean face-normal length), which makes the objective smooth in the
-    rotation; for each ``delta`` of the sequence a few Newton steps on the
-    rotation vector ``w`` of ``exp([w]) R`` (exact gradient and Hessian of the
-    smoothed sum, including the rotation's curvature) are taken, each
-    accepted only if the smoothed objective drops (else halved).  The
-    smoothed minimiser tends to the true one as ``delta -> 0``; the caller
-    keeps the result only if the true objective did not increase.
+    rotation; for each ``delta`` of the sequence saddle-free Newton steps
+    (:func:`_saddle_free_step`) on the rotation vector ``w`` of
+    ``exp([w]) R`` (exact gradient and Hessian of the smoothed sum, including
+    the rotation's curvature) are taken, each accepted only if the smoothed
+    objective drops (else halved), until a step
+    is shorter than ``tol`` or ``n_iter`` steps were taken.  The smoothed
+    minimiser tends to the true one as ``delta -> 0``; the caller keeps the
+    result unless the true objective rose.
     """
     unit = float(np.linalg.norm(N, axis=1).mean()) or 1.0
     eye = np.eye(3)
@@ -470,12 +501,9 @@ def _smooth_newton(N, R, deltas, n_iter, tol):
             # curvature of the rotation: d2 (exp(w) v)_i / dw_a dw_b at 0 is
             # (v_a e_ib + v_b e_ia) / 2 - delta_ab v_i
             H += 0.5 * (S + S.T) - np.trace(S) * eye
-            try:
-                w = -np.linalg.solve(H, g)
-            except np.linalg.LinAlgError:
+            w = _saddle_free_step(H, g)
+            if not np.all(np.isfinite(w)) or not g @ w < 0:
                 break
-            if not np.all(np.isfinite(w)) or g @ w >= 0:
-                w = -g / (np.abs(np.diag(H)).max() or 1.0)  # not a descent direction: gradient step
             moved = False
             for _ in range(_NEWTON_HALVINGS):
                 Rn = _rotvec_matrix(w) @ R
@@ -500,7 +528,7 @@ def rectilinearity_rotation(
     n_samples: int = 512,
     n_starts: int = 8,
     random_state: int | np.random.Generator | None = 0,
-    tol: float = 1e-7,
+    tol: float = 1e-10,
     start=None,
     max_faces: int | None = 1024,
     device=None,
@@ -526,7 +554,8 @@ def rectilinearity_rotation(
         rotations need no seed.
     tol : float
         The polish on all faces stops a smoothing level once a Newton step is
-        shorter than this (radians).
+        shorter than this (radians): the converged pose moves with the shape
+        by about this much at most where the shape moves by rounding.
     start : (3, 3) float64, optional
         Reference rotation (identity when omitted): the candidates are
         ``S_i @ start``.  :func:`pose_normalise` passes the PCA rotation, which
@@ -566,10 +595,16 @@ def rectilinearity_rotation(
     subset (float32, one batched product); (2) refine the ``n_starts`` best of them at
     once by compass search on the subset; (3) score the refined ones on all
     faces and polish the best there (float64) by Newton's method on smoothed
-    objectives ``sum sqrt(x^2 + delta^2)``, ``delta`` shrinking to ``1e-8``
-    of the mean normal length (:func:`_smooth_newton`), kept only if the true
-    objective does not increase.  No scipy optimiser and no random restarts:
-    the whole search is deterministic but for the face subset's seed.  The
+    objectives ``sum sqrt(x^2 + delta^2)``, ``delta`` shrinking to ``1e-4``
+    of the mean normal length, each level iterated until a step is shorter
+    than ``tol`` (:func:`_smooth_newton`), kept unless the true objective
+    rises by more than a tie.  Every choice of the search treats scores within
+    ``1e-5`` (relative) of each other as tied and breaks the tie by a fixed
+    order, and the polish converges: so the pose is a continuous function of
+    the shape away from genuine ties, and a rounding-level change of the
+    vertices moves it by rounding, not to another local minimum.  No scipy
+    optimiser and no random restarts: the whole search is deterministic but
+    for the face subset's seed.  The
     candidates are used together with their conjugates ``J S_i J`` by
     ``J = diag(1, 1, -1)``: a mirrored shape, whose PCA frame is the
     original's mirrored through ``J``, then sees the same candidates, so a
@@ -611,13 +646,14 @@ def rectilinearity_rotation(
         np.concatenate([Ns, N.astype(np.float32)]),
         [(0, min(_COARSE_FACES, ms)), (0, ms), (ms, ms + m)], device, use_device)
     scores = score_coarse(samples)
-    best = samples[np.argsort(scores, kind="stable")[: min(n_starts, len(samples))]]
+    # the n_starts best, refined in candidate order (not score order), so near-tied scores do not reorder them
+    best = samples[np.sort(np.argsort(scores, kind="stable")[: min(n_starts, len(samples))])]
     refined, _ = _pattern_search(Ns, best, step=0.05, min_step=_SUBSET_MIN_STEP, score=score_subset)
     full = score_full(refined)
-    best_R = refined[int(np.argmin(full))]
-    # polish on all faces (float64); keep it only if the true objective dropped
+    best_R = refined[int(np.argmax(full <= full.min() * (1.0 + _TIE_RTOL)))]  # first tied with the best
+    # polish on all faces (float64); keep it unless the true objective rose by more than a tie
     polished = _smooth_newton(N, best_R, deltas=_NEWTON_DELTAS, n_iter=_NEWTON_ITERS, tol=tol)
-    if _scores(N, polished[None])[0] <= _scores(N, best_R[None])[0]:
+    if _scores(N, polished[None])[0] <= _scores(N, best_R[None])[0] * (1.0 + _TIE_RTOL):
         best_R = polished
     # the 24 equivalent minimisers G @ R: pick the one closest to the start
     cands = rotation_matrices() @ best_R

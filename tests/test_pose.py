@@ -112,6 +112,20 @@ def test_pose_is_invariant_to_rigid_motion_and_scale(method):
     assert abs(np.linalg.norm(b.V, axis=1).max() - 1) < 1e-12
 
 
+def test_rectilinearity_pose_moves_by_rounding_when_the_shape_does():
+    # an insect-like synthetic model whose smoothed polish meets indefinite, near-singular Hessians:
+    # plain Newton steps there made a 1e-13 change of the vertices move the pose by about 1e-2
+    from canonforms.retrieval.synthetic import generate_model
+
+    m = generate_model("insect", 1, 0, remesh=True, cache=False)
+    R = []
+    for d in range(3):
+        rng = np.random.default_rng(d)
+        X = normalise(m.with_vertices(m.V * (1 + 1e-13 * rng.standard_normal(m.V.shape))))[0]
+        R.append(rectilinearity_rotation(X.V, X.F, start=pca_rotation(X.V, X.F), scorer="numpy"))
+    assert max(np.abs(R[0] - r).max() for r in R[1:]) < 1e-8
+
+
 @pytest.mark.parametrize("method, atol", [("pca", 1e-9), ("rectilinearity", 1e-5)])
 def test_pose_of_mirror_is_mirrored(method, atol):
     m = bumpy(6)
