@@ -206,9 +206,10 @@ def content_kmeans(X, k: int, seed: int, *, iterations: int = 20) -> np.ndarray:
                 raise ValueError(f"cannot seed {k} centres: only {j} distinct rows in the pool")
             picks[j] = i
             d = sq - 2.0 * (X @ X[i]) + sq[i]
-            same = np.flatnonzero(h == h[i])  # exact duplicates share the key: 0, whatever the expansion's rounding
-            d[same[np.all(X[same] == X[i], axis=1)]] = 0.0
-            np.minimum(D2, np.maximum(d, 0.0), out=D2)
+            # where the expansion is at its rounding (rows near X[i]), the exact distance: 0 only for duplicates
+            near = np.flatnonzero(d <= 1e-12 * (sq + sq[i]))
+            d[near] = ((X[near] - X[i]) ** 2).sum(1)
+            np.minimum(D2, d, out=D2)
     if int(iterations) < 1:
         return X[picks]
     centres, _ = kmeans2(X, X[picks], iter=int(iterations), minit="matrix")

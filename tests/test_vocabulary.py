@@ -141,6 +141,10 @@ def test_content_kmeans_duplicates_and_too_few_rows(rng):
     assert sorted(map(tuple, C)) == sorted(map(tuple, np.eye(3)))
     with pytest.raises(ValueError, match="only 3 distinct rows"):
         content_kmeans(X, 4, seed=0)
+    # distinct rows closer than the rounding of |x|^2 - 2 x.c + |c|^2 are still told apart
+    Y = np.concatenate([X, X[:1] + [1e-9, 0.0, 0.0]])
+    C = content_kmeans(Y, 4, seed=0, iterations=0)
+    assert len({tuple(c) for c in C}) == 4
     with pytest.raises(ValueError, match="k must be >= 1"):
         content_kmeans(X, 0, seed=0)
 
