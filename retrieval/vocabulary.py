@@ -11,11 +11,11 @@ Row keys
     :func:`row_keys` hashes each row *quantised* to ``KEY_BITS`` bits below
     its largest magnitude: entry ``x`` of a row whose largest magnitude lies in
     ``[2^(e-1), 2^e)`` becomes the integer ``rint(x * 2^(KEY_BITS - e))``, and
-    the key hashes these integers and ``e``.
-    The key depends on the values, not the dtype; integer-valued rows of at
-    most ``KEY_BITS`` significant bits (SIFT's 8) are quantised exactly.  A float row keeps its key unless one of its entries
-    crosses a rounding boundary, with probability about
-    ``|dx| / (2^(e - KEY_BITS))`` an entry.  Equal rows have equal keys; rows
+    the key hashes these integers and ``e``.  The key depends on the values,
+    not the dtype; integer-valued rows of at most ``KEY_BITS`` significant
+    bits (SIFT's 8) are quantised exactly.  A float row keeps its key unless
+    one of its entries crosses a rounding boundary, with probability about
+    ``|dx| / 2^(e - KEY_BITS)`` an entry.  Equal rows have equal keys; rows
     equal to within the quantum do too (near-duplicates, drawn together).
 
 Canonical order (:func:`order_free_rows`)
