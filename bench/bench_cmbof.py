@@ -206,7 +206,7 @@ def cross_matching(H, Na, Nb, dev, repeat, nref, codebook):
 def pose_scorer_timing(mesh, dev, repeat, ks=(512, 16)):
     """numpy ``_scores`` vs the device ``ProjectedAreaScorer`` on one mesh's area-weighted normals (float32)."""
     from canonforms.kernels.pose import ProjectedAreaScorer
-    from canonforms.retrieval.pose import _scores, _spread_rotations
+    from canonforms.retrieval.rectilinearity import _scores, _spread_rotations
 
     V, F = mesh.V, mesh.F
     N = (0.5 * np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])).astype(np.float32)

@@ -28,7 +28,7 @@ rounding of each projection (relative ~1e-7 at most, far less on average).
 Warp's CPU backend runs tile launches with one thread per block, so there
 each rotation is one sequential loop over the faces; that single pass
 beats numpy's broadcast products, which make several passes over the faces,
-so it is the host default too (``retrieval.pose._use_device_scorer``).
+so it is the host default too (``retrieval.rectilinearity._use_device_scorer``).
 """
 
 from __future__ import annotations

@@ -7,8 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from canonforms.canon import Mesh
-from canonforms.retrieval import pose as pose_mod
-from canonforms.retrieval.pose import _scores, pose_normalise, rectilinearity_rotation
+from canonforms.retrieval import rectilinearity as pose_mod
+from canonforms.retrieval.pose import pose_normalise
+from canonforms.retrieval.rectilinearity import _scores, rectilinearity_rotation
 
 kp = pytest.importorskip("canonforms.kernels.pose")
 
