@@ -24,11 +24,7 @@ import argparse
 import time
 
 import numpy as np
-
-
-def _perturbed(meshes, draw, scale):
-    rng = np.random.default_rng(draw)
-    return [m.with_vertices(m.vertices * (1 + scale * rng.standard_normal(m.vertices.shape))) for m in meshes]
+from common import perturbed  # bench/common.py
 
 
 def _poses(ds, args):
@@ -37,7 +33,7 @@ def _poses(ds, args):
     ref = [pose_normalise(m, device=args.device) for m in ds.meshes]
     for draw in range(1, args.draws + 1):
         moved, switched = [], []
-        for m, (a, pa) in zip(_perturbed(ds.meshes, draw, args.scale), ref):
+        for m, (a, pa) in zip(perturbed(ds.meshes, draw, args.scale), ref):
             b, pb = pose_normalise(m, device=args.device)
             d = float(np.abs(a.V - b.V).max())
             if pa.method != pb.method:
@@ -75,7 +71,7 @@ def main(argv=None):
         for draw in range(args.draws + 1):
             meshes = ds.meshes
             if draw:
-                meshes = _perturbed(meshes, draw, args.scale)
+                meshes = perturbed(meshes, draw, args.scale)
             t0 = time.perf_counter()
             fw = classes[key](device=args.device, progress=False, random_state=0, n_codebooks=args.seeds)
             fw.distance_matrix(meshes)

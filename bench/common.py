@@ -35,7 +35,7 @@ RESULTS = HERE / "results"
 
 __all__ = ["HERE", "RESULTS", "PeakRSS", "Timing", "timed", "stats", "have", "cpu_model", "device_name",
            "versions", "release_label", "icosphere", "bent_tube", "smacof_tube", "decimate", "fibonacci_sphere",
-           "bumps", "uv_sphere_mesh", "bumpy_torus"]
+           "bumps", "uv_sphere_mesh", "bumpy_torus", "perturbed"]
 
 
 # ----------------------------------------------------------------------------- timing
@@ -365,3 +365,9 @@ def bumpy_torus(n_faces: int):
     V -= V.mean(0)
     V /= np.linalg.norm(V, axis=1).max()
     return V, F
+
+
+def perturbed(meshes, draw: int, scale: float):
+    """``meshes`` with every vertex coordinate multiplied by ``1 + scale * N(0, 1)`` (seed ``draw``)."""
+    rng = np.random.default_rng(draw)
+    return [m.with_vertices(m.vertices * (1 + scale * rng.standard_normal(m.vertices.shape))) for m in meshes]

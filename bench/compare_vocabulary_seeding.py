@@ -21,6 +21,7 @@ import argparse
 import time
 
 import numpy as np
+from common import perturbed  # bench/common.py
 
 
 def _scores(fw, feats, vocab, labels):
@@ -48,9 +49,7 @@ def main(argv=None):
     fw = SpatialPyramid3D(device=args.device, progress=False)
     runs = [list(ds.meshes)]
     if args.scale > 0:
-        rng = np.random.default_rng(1)
-        runs.append([m.with_vertices(m.vertices * (1 + args.scale * rng.standard_normal(m.vertices.shape)))
-                     for m in ds.meshes])
+        runs.append(perturbed(ds.meshes, 1, args.scale))
     scores = {"content race": [], "scipy ++": []}
     for r, meshes in enumerate(runs):
         t0 = time.perf_counter()
