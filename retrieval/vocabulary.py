@@ -99,7 +99,11 @@ def row_keys(X) -> np.ndarray:
     ValueError
         ``X`` not 2-D, not numeric, or not finite.
     """
-    X = _as_pool(X)
+    return _keys(_as_pool(X))
+
+
+def _keys(X: np.ndarray) -> np.ndarray:
+    """:func:`row_keys` of a pool already checked by :func:`_as_pool`."""
     # fixed odd multipliers of a linear hash over the quantised entries (wrap-around is intended)
     # (the exponent is hashed too: rows x and 2x quantise to the same integers)
     W = np.random.default_rng(0x5EED).integers(1, 2**63 - 1, size=X.shape[1] + 1, dtype=np.uint64) | np.uint64(1)
@@ -129,7 +133,7 @@ def order_free_rows(X) -> np.ndarray:
     X = np.ascontiguousarray(_as_pool(X))
     if X.shape[0] < 2:
         return X.copy()
-    h = row_keys(X)
+    h = _keys(X)
     order = np.argsort(h, kind="stable")
     hs = h[order]
     if np.any(hs[1:] == hs[:-1]):
@@ -160,7 +164,7 @@ def content_sample(X, k: int, seed: int) -> np.ndarray:
     k = int(k)
     if not 0 <= k <= X.shape[0]:
         raise ValueError(f"cannot sample {k} of {X.shape[0]} rows")
-    key = _splitmix64(row_keys(X) ^ _mix(seed))
+    key = _splitmix64(_keys(X) ^ _mix(seed))
     return np.sort(np.argsort(key, kind="stable")[:k])
 
 
@@ -191,14 +195,14 @@ def content_kmeans(X, k: int, seed: int, *, iterations: int = 20) -> np.ndarray:
     k = int(k)
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
-    h = row_keys(X)
+    h = _keys(X)
     s = _mix(seed)
     sq = np.einsum("ij,ij->i", X, X)
     D2 = np.full(X.shape[0], np.inf)
     picks = np.empty(k, np.int64)
     with np.errstate(divide="ignore"):
         for j in range(k):
-            u = _splitmix64(h ^ _splitmix64(np.array([s + np.uint64(j)], dtype=np.uint64)))
+            u = _splitmix64(h ^ _mix(int(s) + j))  # (s + j mod 2^64, in Python ints: no uint64 overflow warning)
             E = -np.log(((u >> np.uint64(11)).astype(np.float64) + 0.5) * 2.0**-53)  # Exp(1) > 0: U in (0, 1)
             race = E if j == 0 else E / D2  # D2 = 0 (a duplicate of a centre): never picked
             i = int(np.argmin(race))
