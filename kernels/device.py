@@ -5,8 +5,12 @@ Every public function of canonforms takes ``device=None | "cpu" | "cuda" |
 
 * ``"cpu"`` and ``"cuda[:i]"`` run NVIDIA Warp kernels on that Warp device.
 * ``"opencl[:i]"`` runs the OpenCL twin of the kernel through pyopencl on the
-  i-th OpenCL device, counting over all platforms in the order pyopencl lists
-  them (PoCL's CPU device on a machine without a GPU).
+  i-th usable OpenCL device, counting over all platforms in the order pyopencl
+  lists them (PoCL's CPU device on a machine without a GPU).  A device is
+  usable when it builds a one-line kernel; one that cannot (PoCL 3.0's LLVM 14
+  does not know processors newer than it, AMD Zen 5 among them, and fails every
+  build with "unknown target CPU 'generic'") is left out of the count, and
+  asking for it raises :class:`BackendUnavailableError` with its build error.
 * ``None`` follows the data (a ``warp.array`` runs where it lives; an object
   with ``__cuda_array_interface__`` runs on ``cuda``), otherwise the default
   device: ``"cpu"`` unless changed with :func:`set_default_device`, the
@@ -38,6 +42,7 @@ __all__ = [
     "warp",
     "opencl_context",
     "opencl_program",
+    "opencl_unusable",
 ]
 
 
@@ -149,19 +154,64 @@ def _warp_cuda_count() -> int:
 
 # ----------------------------------------------------------------------------- OpenCL
 
+_PROBE_SOURCE = "__kernel void probe(__global float* a) { a[get_global_id(0)] = 1.0f; }"
+
+
+def _build_probe(dev) -> None:
+    """Build a one-line kernel on ``dev``; raises what the OpenCL compiler raises."""
+    import pyopencl as cl
+
+    cl.Program(cl.Context([dev]), _PROBE_SOURCE).build()
+
+
+def split_usable(devices, probe=_build_probe):
+    """``(usable, unusable)``: the devices ``probe`` builds on, and ``(device name, reason)`` of the rest.
+
+    The reason is the compiler's first error line (the whole message when it
+    names none), so the error raised for such a device says what went wrong.
+    """
+    usable, unusable = [], []
+    for dev in devices:
+        try:
+            probe(dev)
+        except Exception as exc:  # noqa: BLE001 - any compiler failure makes the device unusable, not a crash
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+            errors = [ln for ln in lines if ln.lower().startswith("error")]
+            reason = (errors or lines or [type(exc).__name__])[0]
+            unusable.append((str(getattr(dev, "name", dev)).strip(), reason))
+        else:
+            usable.append(dev)
+    return usable, unusable
+
+
 @functools.lru_cache(maxsize=1)
-def _opencl_devices():
+def _opencl_scan():
     try:
         import pyopencl as cl
     except ImportError:  # pragma: no cover - pyopencl is a hard dependency
-        return []
+        return [], []
     devices = []
     try:
         for platform in cl.get_platforms():
             devices.extend(platform.get_devices())
     except cl.Error:
-        return []
-    return devices
+        return [], []
+    return split_usable(devices)
+
+
+def _opencl_devices():
+    """The usable OpenCL devices, in pyopencl's order (``opencl:i`` is the i-th)."""
+    return _opencl_scan()[0]
+
+
+def opencl_unusable() -> list[tuple[str, str]]:
+    """``(device name, reason)`` of every OpenCL device present that cannot build kernels."""
+    return list(_opencl_scan()[1])
+
+
+def _unusable_note() -> str:
+    bad = opencl_unusable()
+    return "".join(f"; {name} is present but cannot build kernels ({why})" for name, why in bad)
 
 
 @functools.lru_cache(maxsize=None)
@@ -172,8 +222,8 @@ def opencl_context(index: int = 0):
     devs = _opencl_devices()
     if index >= len(devs):
         raise BackendUnavailableError(
-            f"OpenCL device {index} requested but {len(devs)} OpenCL device(s) found"
-            " (install pocl-binary-distribution for a CPU device)"
+            f"OpenCL device {index} requested but {len(devs)} usable OpenCL device(s) found"
+            f" (install pocl-binary-distribution for a CPU device){_unusable_note()}"
         )
     dev = devs[index]
     ctx = cl.Context([dev])
@@ -294,8 +344,8 @@ def resolve_device(device=None, like=None) -> Device:
         count = len(_opencl_devices())
         if index >= count:
             raise BackendUnavailableError(
-                f"device {device!r} requested but {count} OpenCL device(s) found"
-                " (pip install pocl-binary-distribution gives a CPU device)"
+                f"device {device!r} requested but {count} usable OpenCL device(s) found"
+                f" (pip install pocl-binary-distribution gives a CPU device){_unusable_note()}"
             )
         return Device("opencl", f"opencl:{index}", index)
     raise ValueError(

@@ -28,6 +28,13 @@ needs_warp_cpu = pytest.mark.skipif(not _warp_cpu_compiles(),
                                     reason="this Warp cannot compile CPU kernels (no CPU compiler)")
 
 
+#: tests that name the OpenCL backend: skipped where the run has none, because CANONFORMS_TEST_BACKENDS
+#: restricts it (the GPU box's cuda:0 run) or because the OpenCL device present cannot build kernels;
+#: test_device.test_requested_backends_found fails an unrestricted run that has no OpenCL at all
+needs_opencl = pytest.mark.skipif(not any(b.startswith("opencl") for b in BACKENDS),
+                                  reason="no usable OpenCL backend in this run")
+
+
 def pytest_report_header(config):
     return f"canonforms backends: {', '.join(BACKENDS)}"
 

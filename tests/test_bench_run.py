@@ -24,12 +24,16 @@ sys.path.insert(0, str(ROOT / "bench"))
 from benchmark import main  # noqa: E402
 from benchmark.data import parse_specs, stratified_limit  # noqa: E402
 from benchmark.frameworks import consecutive_runs  # noqa: E402
+from conftest import BACKENDS  # noqa: E402
+
+#: the run's first backend ("cpu" here; "cuda:0" on the GPU box, whose Warp has no CPU compiler)
+DEVICE = ["--device", BACKENDS[0]]
 
 PLUGIN = str(ROOT / "tests" / "data" / "bench_plugin.py")
 FW = json.dumps({"cmbof": {"resolution": 64, "n_words": 40, "max_features_per_view": 30, "pose_resolution": 32}})
 BASE = ["--dataset", "synthetic", "--n-vertices", "300", "--size", '{"n_classes": 4, "n_subjects": 3}',
         "--frameworks", "cmbof", "--fw-options", FW, "--seeds", "0,1", "--jobs", "1", "--no-progress",
-        "--no-figures", "--plugin", PLUGIN]
+        "--no-figures", "--plugin", PLUGIN] + DEVICE
 METHODS = ["--methods", "gps,fast_mds,bench_slow,bench_broken,bench_flaky"]
 
 
@@ -151,7 +155,7 @@ def test_several_datasets_index(tmp_path):
     out = tmp_path / "multi"
     args = ["--dataset", "synthetic,synthetic_humans", "--n-vertices", "300", "--limit", "6", "--methods", "gps",
             "--frameworks", "cmbof", "--fw-options", FW, "--seeds", "0", "--jobs", "1", "--no-progress",
-            "--no-figures", "--out", str(out)]
+            "--no-figures", "--out", str(out)] + DEVICE
     assert main(args) == 0
     index = (out / "index.md").read_text()
     links = [line.split("](")[1].rstrip(")") for line in index.splitlines() if line.startswith("- [")]
@@ -167,7 +171,7 @@ def test_paper_protocol_sizes(tmp_path):
     out = tmp_path / "paper"
     args = ["--dataset", "synthetic", "--n-vertices", "1700", "--size", '{"n_classes": 2, "n_subjects": 2}',
             "--methods", "original,fast_mds,yusuf", "--frameworks", "none", "--protocol", "both", "--jobs", "1",
-            "--no-progress", "--no-figures", "--out", str(out)]
+            "--no-progress", "--no-figures", "--out", str(out)] + DEVICE
     assert main(args) == 0
     full = {r["method"]: r for r in csv.DictReader(open(out / "synthetic_full" / "timings.csv"))}
     pap = {r["method"]: r for r in csv.DictReader(open(out / "synthetic_paper" / "timings.csv"))}
@@ -213,7 +217,7 @@ def test_folder_layouts(tmp_path):
         save_mesh(m, tmp_path / "toscaset" / f"{c}{i}.off")
     out = tmp_path / "out"
     args = ["--dataset", f"psb:{tmp_path / 'psbset'},tosca:{tmp_path / 'toscaset'}", "--methods", "gps",
-            "--frameworks", "none", "--jobs", "1", "--no-progress", "--no-figures", "--out", str(out)]
+            "--frameworks", "none", "--jobs", "1", "--no-progress", "--no-figures", "--out", str(out)] + DEVICE
     assert main(args) == 0
     for sub in ("psbset_psb_full", "toscaset_tosca_full"):
         t7 = {r["method"]: r for r in csv.DictReader(open(out / sub / "timings.csv"))}

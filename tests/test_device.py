@@ -1,18 +1,42 @@
 import pytest
+from conftest import _only, needs_opencl
 
 from canonforms.kernels import device as dev
 
 
-def test_cpu_and_opencl_found():
+def test_requested_backends_found():
     names = dev.available_backends()
     assert names[0] == "cpu"
-    # CI installs pocl-binary-distribution: a PoCL CPU device must be there
-    assert any(n.startswith("opencl:") for n in names), names
+    if _only:  # a restricted run (CANONFORMS_TEST_BACKENDS): every backend it names is there
+        assert set(_only) <= set(names), (_only, names)
+    elif not any(n.startswith("opencl:") for n in names) and dev.opencl_unusable():
+        # PoCL is installed but its compiler does not know this processor: the OpenCL tests skip,
+        # and this says why in the run's summary
+        pytest.skip(f"OpenCL present but unusable here: {dev.opencl_unusable()}")
+    else:  # CI installs pocl-binary-distribution: a PoCL CPU device must be there
+        assert any(n.startswith("opencl:") for n in names), names
+
+
+def test_device_that_cannot_build_is_left_out_with_its_reason():
+    class Fake:
+        def __init__(self, name, log=None):
+            self.name, self.log = name, log
+
+    def probe(d):
+        if d.log is not None:
+            raise RuntimeError(d.log)
+
+    devices = [Fake("good"), Fake("zen5 ", "clBuildProgram failed\nerror: unknown target CPU 'generic'\n"),
+               Fake("bare", "")]
+    usable, unusable = dev.split_usable(devices, probe)
+    assert [d.name for d in usable] == ["good"]
+    assert unusable == [("zen5", "error: unknown target CPU 'generic'"), ("bare", "RuntimeError")]
 
 
 @pytest.mark.parametrize("spec,backend,name", [
-    ("cpu", "warp", "cpu"), ("CPU", "warp", "cpu"), ("opencl", "opencl", "opencl:0"),
-    ("opencl:0", "opencl", "opencl:0"),
+    ("cpu", "warp", "cpu"), ("CPU", "warp", "cpu"),
+    pytest.param("opencl", "opencl", "opencl:0", marks=needs_opencl),
+    pytest.param("opencl:0", "opencl", "opencl:0", marks=needs_opencl),
 ])
 def test_resolve(spec, backend, name):
     d = dev.resolve_device(spec)
@@ -32,6 +56,7 @@ def test_missing_backend_is_clear():
         dev.resolve_device("opencl:99")
 
 
+@needs_opencl
 def test_default_and_scoped_override():
     # the default is "cpu" unless CANONFORMS_DEVICE names another (the GPU box's test runs do)
     before = dev.resolve_device(None).name
@@ -44,6 +69,7 @@ def test_default_and_scoped_override():
     assert dev.resolve_device(None).name == before
 
 
+@needs_opencl
 def test_follows_warp_data():
     wp = dev.warp()
     a = wp.zeros(3, dtype=float, device="cpu")
@@ -51,6 +77,7 @@ def test_follows_warp_data():
         assert dev.resolve_device(None, like=a).name == "cpu"
 
 
+@needs_opencl
 def test_opencl_program_defines(tmp_path):
     import numpy as np
     import pyopencl as cl
