@@ -397,10 +397,12 @@ def main(argv=None):
 
 
 def markdown(r) -> str:
+    import cv2
+
     v = r["versions"]
     L = [f"# CM-BOF benchmark ({r['date']})", "",
-         f"Device: {r['device_name']}. numpy {v['numpy']}, scipy {v['scipy']}, warp {v['warp']},"
-         f" OpenCV {v['opencv']}, Python {v['python']}, {v['cpu_count']} CPU cores.", "",
+         f"Device: {r['device_name']}; CPU {v['cpu']}. numpy {v['numpy']}, scipy {v['scipy']},"
+         f" warp {v['warp-lang']}, OpenCV {cv2.__version__}, Python {v['python']}, {v['cpu_count']} CPU cores.", "",
          f"Settings: {r['settings']['resolution']}x{r['settings']['resolution']} views, "
          f"{r['settings']['n_words']} random words, at most {r['settings']['max_features_per_view']} SIFT features a view.",
          "", f"## Descriptors per model: {r['dataset']['name']}, {r['dataset']['n_models']} models,"
