@@ -160,16 +160,27 @@ def build_topology(V: np.ndarray, F: np.ndarray, *, clamp: float = 1e-8,
     tv0, ta0, tb0 = Ft.ravel(), Ft[[1, 2, 0]].ravel(), Ft[[2, 0, 1]].ravel()
     order = _stable_order(tv0, n)
     tv, ta, tb = tv0.take(order), ta0.take(order), tb0.take(order)
-    # planar layout of every corner: b - a along the x axis, v above it
-    Vk = V.take(perm, axis=0) if reorder else V
-    pv, pa, pb = Vk.take(tv, axis=0), Vk.take(ta, axis=0), Vk.take(tb, axis=0)
-    eab, eav, ebv = pb - pa, pv - pa, pv - pb
-    c = np.linalg.norm(eab, axis=1)
-    la = np.linalg.norm(eav, axis=1).astype(np.float32)
-    lb = np.linalg.norm(ebv, axis=1).astype(np.float32)
+    # planar layout of every corner (b - a along the x axis, v above it), computed per corner j on
+    # coordinate rows (numpy is slow down the short axis of (L, 3) arrays), then taken into the
+    # kernel order.  Face edge E[t] = P[t+2] - P[t+1] is corner t's b - a; its v - a is -E[t+2]
+    # and its v - b is E[t+1], so |v - a| and |v - b| are the other corners' |b - a|.
+    X = np.ascontiguousarray((V.take(perm, axis=0) if reorder else V).T)
+    P = [X.take(np.ascontiguousarray(Fp[:, t]), axis=1) for t in range(3)]
+    E = np.empty((3, 3, m))  # (xyz, corner t, face)
+    for t in range(3):
+        np.subtract(P[(t + 2) % 3], P[(t + 1) % 3], out=E[:, t])
+    ab = E.reshape(3, L)  # b - a of corner j = t m + f
+    av = E[:, [2, 0, 1]].reshape(3, L)  # -(v - a)
+    c = np.sqrt(ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2])
+    la = np.concatenate([c[2 * m:], c[:m], c[m:2 * m]]).take(order).astype(np.float32)
+    lb = np.concatenate([c[m:2 * m], c[2 * m:], c[:m]]).take(order).astype(np.float32)
+    x = -(av[0] * ab[0] + av[1] * ab[1] + av[2] * ab[2])
+    y = np.sqrt((ab[1] * av[2] - ab[2] * av[1]) ** 2 + (ab[2] * av[0] - ab[0] * av[2]) ** 2
+                + (ab[0] * av[1] - ab[1] * av[0]) ** 2)
+    c, x, y = c.take(order), x.take(order), y.take(order)
     safe_c = np.where(c > 0, c, 1.0)
-    x = np.einsum("ij,ij->i", eav, eab) / safe_c
-    y = np.linalg.norm(np.cross(eab, eav), axis=1) / safe_c
+    x /= safe_c
+    y /= safe_c
     mean_len = float(np.mean(c)) if c.size else 1.0
     thin = (c <= clamp * mean_len) | (y <= clamp * mean_len)
     # c = 0 switches the triangle update off in the kernels (edge updates remain)
