@@ -85,7 +85,7 @@ for s in "$@"; do
              --sizes 2000,5000,10000,20000,50000 --shapes sphere,tube --timeout 120 --budget 520 --out "$OUT" \
              --tag _all 2>&1 | tee "$OUT/fullres_all.log" | tail -20 ;;
     bench) PYTHONPATH=$SITE timeout ${BENCH_S:-590} python3 "$BENCH/run.py" --device cuda --dataset synthetic,synthetic_humans \
-             --jobs ${JOBS:-4} --out "$OUT/bench_cuda" --no-progress > "$OUT/bench_cuda.log" 2>&1
+             --jobs ${JOBS:-8} --out "$OUT/bench_cuda" --no-progress > "$OUT/bench_cuda.log" 2>&1
            tail -30 "$OUT/bench_cuda.log" ;;
     *) echo "unknown section $s (tests tests_all rows_tests geodesics smacof cmbof compare euclidean unfold"\
             "skeleton constrained_lian spatial_pyramid fullres fullres_all bench)"; exit 2 ;;

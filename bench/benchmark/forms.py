@@ -5,7 +5,12 @@ One task is one (mesh, method) pair, or one mesh and all its methods with
 matrix).  A worker computes and returns the forms; the driver process writes
 each into the cache as it arrives (:func:`cache.atomic_savez`), so workers
 need no shared file system and an interrupted run loses only the tasks in
-flight.  A method raising on a mesh is a *failed* record (its error and
+flight.  With ``--jobs N`` the tasks run in N spawned processes on any device:
+on a GPU they share the card (one CUDA context each), which keeps its SMs busy
+while other processes do a row's host work (sorting, isotonic regression,
+skeleton extraction, sparse factorisations); each all-pairs job's memory plan
+reads the card's free memory when it starts, so N jobs of the largest meshes
+may need ``--jobs 1``.  A method raising on a mesh is a *failed* record (its error and
 traceback go to the log and the tables), cached like a result so that a
 rerun does not repeat a long failing computation (``--retry-failed`` does).
 
@@ -151,7 +156,7 @@ class _Executor:
             log(f"forms on the Dask cluster at {scheduler}"
                 f" ({len(self.client.scheduler_info().get('workers', {}))} workers"
                 + (", one GPU task a worker)" if self.resources else ")"))
-        elif jobs > 1 and not _is_gpu(device):
+        elif jobs > 1:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 

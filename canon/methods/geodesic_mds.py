@@ -244,6 +244,8 @@ def nonmetric_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", max_
     dev = resolve_device(device)
 
     def embed(V, F):
+        from scipy.spatial.distance import cdist
+
         from ...kernels.smacof.nonmetric import MAX_PAIRS_N
 
         if len(V) > MAX_PAIRS_N:
@@ -262,7 +264,7 @@ def nonmetric_mds(mesh: Mesh, *, device=None, geodesic_method: str = "fmm", max_
         small = len(X) <= 4000
         if small and tiles:
             D = D.to_numpy(np.float64)
-        d = np.linalg.norm(X[:, None, :] - X[None, :, :], axis=2) if small else None
+        d = cdist(X, X) if small else None
         if d is None:
             # large meshes: the scale from a fixed random sample of pairs
             rng = np.random.default_rng(0)
