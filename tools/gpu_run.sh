@@ -16,8 +16,9 @@
 #   compare     geodesics, smacof and cmbof for this tree and for another one, interleaved
 #               (OLD_SITE / OLD_BENCH: the other tree's installed site and bench/ folder)
 #   rows_tests  the tests of the later rows, 3D spatial pyramids and their kernels on CUDA alone
-#   euclidean unfold skeleton constrained_lian spatial_pyramid
+#   euclidean skeleton spatial_pyramid
 #               bench_<name>.py --device cuda --quick (each under two minutes)
+#   unfold      bench_unfold.py at 1.5k, 5k and 15k; constrained_lian: bench_constrained_lian.py at 5k and 15k
 #   fullres     all pairs, classic MDS and LS-MDS at n = 2k, 10k, 50k on a sphere and a tube (bench_fullres.py);
 #               fullres_all every method at 2k-50k
 #   bench       bench/run.py --device cuda over both built-in data sets (issue 19's GPU run)
@@ -75,9 +76,15 @@ for s in "$@"; do
              tests/test_arap.py tests/test_segmentation.py tests/test_constrained_lian.py tests/test_skeleton.py \
              tests/test_skeleton_deform.py tests/test_skeleton_method.py tests/test_voxel.py tests/test_surf3d.py \
              tests/test_spatial_pyramid.py tests/test_order_free.py tests/test_tet.py tests/test_figures.py tests/test_messy_meshes.py 2>&1 | tee "$OUT/tests_rows_cuda.log" | tail -25 ;;
-    euclidean|unfold|skeleton|constrained_lian|spatial_pyramid)
+    euclidean|skeleton|spatial_pyramid)
            PYTHONPATH=$SITE timeout 120 python3 "$BENCH/bench_$s.py" --device cuda --quick 2>&1 \
              | tee "$OUT/$s.log" | tail -12 ;;
+    unfold)  # 1.5k, 5k and 15k (issue 16's sizes), 3 repeats below 15k
+           PYTHONPATH=$SITE timeout 200 python3 "$BENCH/bench_unfold.py" --device cuda --repeats 3 2>&1 \
+             | tee "$OUT/$s.log" | tail -12 ;;
+    constrained_lian)  # 5k and 15k (issue 15's sizes), one humanoid, one repeat
+           PYTHONPATH=$SITE timeout 200 python3 "$BENCH/bench_constrained_lian.py" --device cuda --sizes 5000,15000 \
+             --classes humanoid --repeat 1 2>&1 | tee "$OUT/$s.log" | tail -12 ;;
     fullres) PYTHONPATH=$SITE timeout ${FULLRES_S:-330} python3 "$BENCH/bench_fullres.py" --device cuda --sizes 2000,10000,50000 \
              --shapes sphere,tube --methods geodesics,classic_mds,ls_mds --timeout 120 --budget ${FULLRES_BUDGET:-300} \
              --out "$OUT" --tag _core 2>&1 | tee "$OUT/fullres.log" | tail -20 ;;
