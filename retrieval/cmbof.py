@@ -322,10 +322,10 @@ class CMBOF:
         if not pool:
             raise ValueError("no SIFT features were found in any view of the fitted shapes")
         # canonical order: the codebook must not depend on the order of the input meshes
-        X = order_free_rows(np.concatenate(pool))
+        X, keys = order_free_rows(np.concatenate(pool), return_keys=True)
         self.codebooks_ = [
             Codebook.fit(X, n_words=self.n_words, method=self.codebook,
-                         random_state=self.random_state if c == 0 else int(self.random_state) + c)
+                         random_state=self.random_state if c == 0 else int(self.random_state) + c, keys=keys)
             for c in range(self.n_codebooks)
         ]
         self.codebook_ = self.codebooks_[0]

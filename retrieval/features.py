@@ -335,6 +335,7 @@ class Codebook:
         random_state=0,
         *,
         max_iter: int = 100,
+        keys=None,
     ) -> "Codebook":
         """Build a codebook from pooled descriptors.
 
@@ -356,6 +357,10 @@ class Codebook:
             Seed; the same seed and input give the same codebook.
         max_iter : int
             k-means iterations.
+        keys : (M,) uint64, optional
+            The descriptors' :func:`~canonforms.retrieval.vocabulary.row_keys`, if
+            already computed (``order_free_rows(..., return_keys=True)``): the
+            content draws then skip hashing the pool again.  Same codebook.
 
         Raises
         ------
@@ -373,14 +378,14 @@ class Codebook:
             )
         rng = np.random.default_rng(random_state)
         if method == "random":
-            idx = content_sample(X, n_words, int(rng.integers(2**63 - 1)))
+            idx = content_sample(X, n_words, int(rng.integers(2**63 - 1)), keys=keys)
             return cls(X[idx].astype(np.float32), method="random")
         if method == "kmeans":
             Xf = X.astype(np.float32)
             try:
                 from sklearn.cluster import MiniBatchKMeans
             except ImportError:
-                centres = content_kmeans(Xf, n_words, int(rng.integers(2**63 - 1)), iterations=max_iter)
+                centres = content_kmeans(Xf, n_words, int(rng.integers(2**63 - 1)), iterations=max_iter, keys=keys)
                 return cls(centres.astype(np.float32), method="kmeans")
             seed = int(rng.integers(2**31 - 1))
             km = MiniBatchKMeans(

@@ -224,7 +224,7 @@ class SpatialPyramid3D:
         pool = [f.descriptors for f in feats if f.descriptors.shape[0]]
         if not pool:
             raise ValueError("no 3D SURF keypoints were found in any fitted shape")
-        X = order_free_rows(np.concatenate(pool))
+        X, keys = order_free_rows(np.concatenate(pool), return_keys=True)
         n_distinct = np.unique(X, axis=0).shape[0]
         self.n_words_ = min(self.n_words, n_distinct)
         if self.n_words_ < self.n_words:
@@ -234,9 +234,11 @@ class SpatialPyramid3D:
             logging.getLogger(__name__).warning(msg)
         if X.shape[0] > self.max_pool:
             # drawn by content: order-free, and a changed descriptor changes the subsample by at most that row
-            X = X[content_sample(X, self.max_pool, 0)]
+            idx = content_sample(X, self.max_pool, 0, keys=keys)
+            X, keys = X[idx], keys[idx]
         self.vocabularies_ = [
-            content_kmeans(X, self.n_words_, self.random_state + c, iterations=self.kmeans_iter).astype(np.float32)
+            content_kmeans(X, self.n_words_, self.random_state + c, iterations=self.kmeans_iter,
+                           keys=keys).astype(np.float32)
             for c in range(self.n_codebooks)
         ]
 

@@ -114,7 +114,7 @@ def _keys(X: np.ndarray) -> np.ndarray:
     return h
 
 
-def order_free_rows(X) -> np.ndarray:
+def order_free_rows(X, *, return_keys: bool = False):
     """The rows of ``X`` in a canonical order that depends only on their multiset.
 
     Sorted by :func:`row_keys`, ties by the row bytes, so the pool -- and every
@@ -124,15 +124,21 @@ def order_free_rows(X) -> np.ndarray:
     Parameters
     ----------
     X : (M, d) array
+    return_keys : bool
+        Also return the reordered rows' :func:`row_keys`, for the ``keys=`` of
+        :func:`content_sample` and :func:`content_kmeans` (which then skip
+        hashing the pool again).
 
     Returns
     -------
     Y : (M, d) array, same dtype
         A row permutation of ``X``; equal rows are adjacent.
+    keys : (M,) uint64
+        With ``return_keys``: ``row_keys(Y)``.
     """
     X = np.ascontiguousarray(_as_pool(X))
     if X.shape[0] < 2:
-        return X.copy()
+        return (X.copy(), _keys(X)) if return_keys else X.copy()
     h = _keys(X)
     order = np.argsort(h, kind="stable")
     hs = h[order]
@@ -144,17 +150,30 @@ def order_free_rows(X) -> np.ndarray:
             if b - a > 1:
                 seg = order[a:b]
                 order[a:b] = seg[np.lexsort(B[seg].T[::-1])]
-    return X[order]
+    return (X[order], h[order]) if return_keys else X[order]
 
 
-def content_sample(X, k: int, seed: int) -> np.ndarray:
+def _given_keys(keys, X: np.ndarray) -> np.ndarray:
+    """``keys`` (from :func:`row_keys` or ``order_free_rows(..., return_keys=True)``) checked against the pool,
+    or the pool's keys when None."""
+    if keys is None:
+        return _keys(X)
+    keys = np.asarray(keys)
+    if keys.dtype != np.uint64 or keys.shape != (X.shape[0],):
+        raise ValueError(f"keys must be the pool's row_keys, a ({X.shape[0]},) uint64 array; got {keys.dtype} "
+                         f"{keys.shape}")
+    return keys
+
+
+def content_sample(X, k: int, seed: int, *, keys=None) -> np.ndarray:
     """Indices of ``k`` rows of ``X`` drawn uniformly without replacement, by their content.
 
     The ``k`` rows of smallest ``splitmix64(row_keys(X) ^ splitmix64(seed))``
     (bottom-``k`` sampling: for a fixed seed every ``k``-subset of distinct
     keys is equally likely over the hash).  The sample does not depend on the
     order of the rows, and changing, adding or removing one row changes it by
-    at most that row.  Equal keys: lower index first.
+    at most that row.  Equal keys: lower index first.  ``keys``: the rows'
+    :func:`row_keys`, if already computed.
 
     Returns
     -------
@@ -164,11 +183,11 @@ def content_sample(X, k: int, seed: int) -> np.ndarray:
     k = int(k)
     if not 0 <= k <= X.shape[0]:
         raise ValueError(f"cannot sample {k} of {X.shape[0]} rows")
-    key = _splitmix64(_keys(X) ^ _mix(seed))
+    key = _splitmix64(_given_keys(keys, X) ^ _mix(seed))
     return np.sort(np.argsort(key, kind="stable")[:k])
 
 
-def content_kmeans(X, k: int, seed: int, *, iterations: int = 20) -> np.ndarray:
+def content_kmeans(X, k: int, seed: int, *, iterations: int = 20, keys=None) -> np.ndarray:
     """``(k, d) float64`` k-means centres of the rows of ``X``, k-means++ seeded by content.
 
     Parameters
@@ -183,6 +202,8 @@ def content_kmeans(X, k: int, seed: int, *, iterations: int = 20) -> np.ndarray:
         Lloyd iterations after seeding (``scipy.cluster.vq.kmeans2``, which
         keeps an emptied cluster's centre where it was and warns); 0 returns
         the seeds.
+    keys : (M,) uint64, optional
+        The rows' :func:`row_keys`, if already computed.
 
     Raises
     ------
@@ -195,7 +216,7 @@ def content_kmeans(X, k: int, seed: int, *, iterations: int = 20) -> np.ndarray:
     k = int(k)
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
-    h = _keys(X)
+    h = _given_keys(keys, X)
     s = _mix(seed)
     sq = np.einsum("ij,ij->i", X, X)
     D2 = np.full(X.shape[0], np.inf)

@@ -162,3 +162,22 @@ def test_codebook_kmeans_without_scikit_learn_uses_the_content_race(rng, monkeyp
     means = np.stack([X[200 * k : 200 * (k + 1)].astype(float).mean(0) for k in range(3)])
     d = np.linalg.norm(a.words[:, None] - means[None], axis=-1)
     assert sorted(d.argmin(1).tolist()) == [0, 1, 2] and d.min(1).max() < 1e-3
+
+
+def test_keys_given_once_give_the_same_draws(rng):
+    """order_free_rows(..., return_keys=True) hands its keys on: the same samples, centres and codebooks."""
+    from canonforms.retrieval.features import Codebook
+
+    P = rng.integers(0, 256, (3000, 128)).astype(np.uint8)
+    X, keys = order_free_rows(P, return_keys=True)
+    assert np.array_equal(X, order_free_rows(P)) and np.array_equal(keys, row_keys(X))
+    assert np.array_equal(content_sample(X, 50, 7, keys=keys), content_sample(X, 50, 7))
+    Y, ky = order_free_rows(rng.standard_normal((400, 8)), return_keys=True)
+    assert np.array_equal(content_kmeans(Y, 6, 3, keys=ky), content_kmeans(Y, 6, 3))
+    for s in (0, 1):
+        assert np.array_equal(Codebook.fit(X, 40, random_state=s, keys=keys).words,
+                              Codebook.fit(X, 40, random_state=s).words)
+    with pytest.raises(ValueError, match="row_keys"):
+        content_sample(X, 5, 0, keys=keys[:-1])
+    with pytest.raises(ValueError, match="uint64"):
+        content_kmeans(Y, 6, 3, keys=ky.astype(np.int64))
