@@ -12,14 +12,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from canonforms.kernels import available_backends
 from canonforms.kernels.clockmatch import (
     clock_match,
     clock_match_reference,
     view_blocks,
     view_distance_matrix,
 )
-from conftest import needs_warp_cpu
+from conftest import needs_opencl, needs_warp_cpu
 
 RTOL = 1e-6
 
@@ -121,9 +120,7 @@ def test_rotated_copy_is_at_distance_zero(device, rng):
 
 
 @needs_warp_cpu
-@pytest.mark.skipif(
-    not any(b.startswith("opencl") for b in available_backends()), reason="needs an OpenCL device"
-)
+@needs_opencl
 def test_warp_equals_opencl(rng):
     N, V, K = 13, 24, 50
     perms = cyclic_group(V, [6, 6, 12])
