@@ -243,6 +243,7 @@ def main(argv=None):
                     help="NA,NB for query-vs-set matching (default 20,60 on the CPU, 300,1200 on cuda)")
     args = ap.parse_args(argv)
     _need_cv2()
+    import cv2
 
     from canonforms.kernels.clockmatch import clock_match, clock_match_reference
     from canonforms.kernels.raster import render_depth
@@ -255,7 +256,7 @@ def main(argv=None):
     dname = device_name(dev)
     print(f"device: {dname}", flush=True)
     report = {"date": _dt.datetime.now().isoformat(timespec="seconds"), "device": dev, "device_name": dname,
-              "versions": versions("opencv-python-headless", "scikit-learn"), "settings": {"resolution": args.resolution, "n_words": args.n_words,
+              "versions": {**versions("opencv-python-headless", "scikit-learn"), "opencv": cv2.__version__}, "settings": {"resolution": args.resolution, "n_words": args.n_words,
                                                    "codebook": "random", "max_features_per_view": 200}}
 
     meshes, labels, dsname = dataset(args.n_models)
@@ -397,12 +398,10 @@ def main(argv=None):
 
 
 def markdown(r) -> str:
-    import cv2
-
     v = r["versions"]
     L = [f"# CM-BOF benchmark ({r['date']})", "",
          f"Device: {r['device_name']}; CPU {v['cpu']}. numpy {v['numpy']}, scipy {v['scipy']},"
-         f" warp {v['warp-lang']}, OpenCV {cv2.__version__}, Python {v['python']}, {v['cpu_count']} CPU cores.", "",
+         f" warp {v['warp-lang']}, OpenCV {v['opencv']}, Python {v['python']}, {v['cpu_count']} CPU cores.", "",
          f"Settings: {r['settings']['resolution']}x{r['settings']['resolution']} views, "
          f"{r['settings']['n_words']} random words, at most {r['settings']['max_features_per_view']} SIFT features a view.",
          "", f"## Descriptors per model: {r['dataset']['name']}, {r['dataset']['n_models']} models,"
