@@ -10,7 +10,7 @@
 2. Per-model time of ``euclidean_random`` (and ``euclidean_normalised``) at
    about 5k, 10k, 15k and 50k vertices: a six-spiked star (an icosphere with
    smooth spikes along the axes, simplified to the size), per stage
-   (curvature, conformal factor, features, SMACOF setup, iterations), for the
+   (topology, conformal factor with curvature, features, SMACOF setup, iterations), for the
    solvers ``factor`` (host sparse LU), ``cg`` (device conjugate gradient,
    Warp devices) and on CUDA ``cg_graph`` (the same CG replayed as a CUDA
    graph, ``SparseSmacofTuning(cuda_graph=True)``).  Warm-up outside timing, median of ``--repeats``.
@@ -141,6 +141,56 @@ def dense_peer(csr: PairCSR, X0, steps):
     return {"setup": t1 - t0, "per_step": (t2 - t1) / steps, "steps": steps}
 
 
+def conformal_peer(mesh: Mesh, device, repeats: int) -> dict:
+    """The conformal factor on ``device``: this library's solve against Warp's own CG on the same system.
+
+    Ours: :func:`conformal_factor` with ``solver="cg"`` (system assembled on the
+    device, fused CG kernels, CUDA graphs).  Peer: the host assembly
+    (``angle_defect``, ``vertex_areas``, ``cotan_laplacian``) and
+    ``warp.optim.linear.cg`` with the diagonal preconditioner on a BSR copy, to
+    the same relative residual ``1e-10``.  Median seconds of ``repeats`` runs after a warm-up.
+    """
+    import warp as wp
+    import warp.optim.linear as wpl
+    import warp.sparse as wps
+
+    from canonforms.canon.conformal import angle_defect, conformal_factor, edge_topology
+    from canonforms.canon.operators import cotan_laplacian, vertex_areas
+
+    V, F = mesh.vertices, mesh.faces
+    n = len(V)
+
+    def ours():
+        return conformal_factor(V, F, topology=edge_topology(F, n), solver="cg", device=device.name)
+
+    def peer():
+        K, A = angle_defect(V, F), vertex_areas(V, F)
+        rhs = (K - K.sum() * A / A.sum())[1:]
+        coo = cotan_laplacian(V, F).tocsr()[1:][:, 1:].tocoo()
+        with wp.ScopedDevice(device.warp_name):
+            Ad = wps.bsr_from_triplets(n - 1, n - 1, wp.array(coo.row.astype(np.int32), dtype=wp.int32),
+                                       wp.array(coo.col.astype(np.int32), dtype=wp.int32),
+                                       wp.array(coo.data, dtype=wp.float64), prune_numerical_zeros=False)
+            x = wp.zeros(n - 1, dtype=wp.float64)
+            it, _, _ = wpl.cg(Ad, wp.array(rhs, dtype=wp.float64), x, tol=1e-10, maxiter=n,
+                              M=wpl.preconditioner(Ad, "diag"), check_every=25)
+            phi = np.r_[0.0, x.numpy()]
+        return phi - np.dot(A, phi) / A.sum()
+
+    out = {}
+    for name, fn in (("ours", ours), ("warp.optim.linear.cg", peer)):
+        fn()  # warm-up: kernel builds, allocator
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            phi = fn()
+            ts.append(time.perf_counter() - t0)
+        out[name] = {"seconds": float(np.median(ts)), "phi": phi}
+    a, b = out["ours"]["phi"], out["warp.optim.linear.cg"]["phi"]
+    return {"n": n, "ours_s": out["ours"]["seconds"], "warp_cg_s": out["warp.optim.linear.cg"]["seconds"],
+            "max_diff_rel_range": float(np.abs(a - b).max() / np.ptp(b))}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
@@ -221,18 +271,24 @@ def main():
                              "seconds": None, "n_iter": None,
                              "stages": {"smacof_setup": dp["setup"], "per_step": dp["per_step"]}})
                 print(json.dumps(rows[-1]), flush=True)
+    cf_rows = []
+    if gpu:
+        for n in sizes:
+            r = conformal_peer(star_mesh(n), dev, max(3, repeats))
+            cf_rows.append(r)
+            print(json.dumps(r), flush=True)
     info["total_seconds"] = time.perf_counter() - t_start
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = f"bench_euclidean_{dev.name.replace(':', '')}"
-    (out / f"{stem}.json").write_text(json.dumps({"info": info, "rows": rows}, indent=1))
+    (out / f"{stem}.json").write_text(json.dumps({"info": info, "rows": rows, "conformal": cf_rows}, indent=1))
     lines = [f"# Euclidean canonical forms, {dev.name}", "",
              f"{info['date']}; CPU {info['cpu']}" + (f"; GPU {info['gpu']}" if "gpu" in info else "")
              + f"; load average at start {info['load_average'][0]:.1f}", "",
              f"`{info['command']}`; correctness rel err {err:.1e}; median of {repeats}", "",
              "Times are wall-clock seconds; `cpu s` is the process CPU time of the same run (on a shared,"
              " loaded host it is closer to what an idle machine's wall clock would show).", "",
-             "| n | method | solver | total s | cpu s | steps | s/step | curvature | conformal | features | setup | iterations |",
+             "| n | method | solver | total s | cpu s | steps | s/step | topology | conformal | features | setup | iterations |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         s = r["stages"]
@@ -241,8 +297,13 @@ def main():
         lines.append(f"| {r['n']} | {r['method']} | {r['solver']} | "
                      f"{'-' if r['seconds'] is None else format(r['seconds'], '.3f')} | "
                      f"{format(r['cpu_seconds'], '.3f') if r.get('cpu_seconds') is not None else '-'} | {r['n_iter'] or '-'} | "
-                     f"{'-' if per is None else format(per, '.4f')} | {f('curvature')} | {f('conformal_factor')} | "
+                     f"{'-' if per is None else format(per, '.4f')} | {f('topology')} | {f('conformal_factor')} | "
                      f"{f('features')} | {f('smacof_setup')} | {f('iterations')} |")
+    if cf_rows:
+        lines += ["", "Conformal factor alone (median seconds; peer: host assembly + `warp.optim.linear.cg`):", "",
+                  "| n | ours s | warp cg s | ratio | max diff / range |", "|---|---|---|---|---|"]
+        lines += [f"| {r['n']} | {r['ours_s']:.4f} | {r['warp_cg_s']:.4f} | {r['warp_cg_s'] / r['ours_s']:.1f}x | "
+                  f"{r['max_diff_rel_range']:.1e} |" for r in cf_rows]
     (out / f"{stem}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"total {info['total_seconds']:.1f} s")

@@ -49,15 +49,20 @@ maximum, not none.
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components as _graph_components
 
 from .mesh import as_mesh_arrays, unique_edges
-from .operators import cotan_laplacian, symmetric_factor, vertex_areas
-from .validate import vertex_components
+from .operators import symmetric_factor
+from .tolerances import TOL
 
 __all__ = [
+    "EdgeTopology",
+    "edge_topology",
     "boundary_vertices",
     "angle_defect",
     "conformal_factor",
@@ -74,38 +79,169 @@ def _faces_of(V, F):
     return V, F
 
 
+@dataclass(frozen=True, eq=False)
+class EdgeTopology:
+    """The edges of a triangle mesh, found once and shared by the curvature, factor and maxima steps.
+
+    Attributes
+    ----------
+    n : int
+        Number of vertices.
+    faces : (m, 3) int64
+        The triangles it was found from.
+    edges : (e, 2) int64
+        Sorted unique undirected edges ``i < j`` (the rows of
+        :func:`canonforms.canon.mesh.unique_edges`, same order).
+    corner_edge : (m, 3) int64
+        Index into ``edges`` of the edge opposite each corner (``-1``: the
+        corner of a face with a repeated index, whose opposite "edge" joins a
+        vertex to itself).
+    edge_faces : (e,) int64
+        How many face corners see each edge (1: a boundary edge).
+    edge_corners : (sum edge_faces,) int64
+        The corners (``3 f + k``) opposite each edge, grouped by edge in edge
+        order (edge ``e``'s corners start at ``cumsum(edge_faces)[e - 1]``).
+    """
+
+    n: int
+    faces: np.ndarray
+    edges: np.ndarray
+    corner_edge: np.ndarray
+    edge_faces: np.ndarray
+    edge_corners: np.ndarray
+
+    @cached_property
+    def vertex_corners(self) -> tuple[np.ndarray, np.ndarray]:
+        """The corners at each vertex: ``(offsets (n + 1,), corners)`` (``3 f + k``, grouped by vertex)."""
+        flat = self.faces.ravel()
+        offsets = np.zeros(self.n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(flat, minlength=self.n), out=offsets[1:])
+        return offsets, np.argsort(flat)
+
+    @cached_property
+    def boundary(self) -> np.ndarray:
+        """``(n,)`` bool: vertices on an edge that belongs to exactly one face."""
+        on = np.zeros(self.n, dtype=bool)
+        on[self.edges[self.edge_faces == 1].ravel()] = True
+        return on
+
+    @cached_property
+    def components(self) -> tuple[int, np.ndarray]:
+        """:func:`canonforms.canon.validate.vertex_components` of the faces: ``(count, labels)``, ``-1`` for no face.
+
+        Found on the edge graph (the same connectivity: a face joins its
+        vertices by its edges), whose CSR :attr:`neighbours` already holds.
+        """
+        offsets, nbr = self.neighbours
+        n = self.n
+        graph = sp.csr_matrix((np.ones(len(nbr), dtype=np.int8), nbr, offsets), shape=(n, n))
+        count, raw = _graph_components(graph, directed=False)
+        used = np.bincount(self.faces.ravel(), minlength=n) > 0
+        if not used.any():
+            return 0, np.full(n, -1, dtype=np.int64)
+        # renumber the components that hold a used vertex densely, in order of their lowest vertex
+        first = np.full(count, n, dtype=np.int64)
+        np.minimum.at(first, raw[used], np.flatnonzero(used))
+        order = np.argsort(first, kind="stable")
+        rank = np.full(count, -1, dtype=np.int64)
+        k = int(np.count_nonzero(first < n))
+        rank[order[:k]] = np.arange(k)
+        return k, np.where(used, rank[raw], -1)
+
+    @cached_property
+    def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
+        """The 1-ring by vertex: ``(offsets (n + 1,), nbr)`` (``nbr[offsets[i]:offsets[i + 1]]``: the neighbours of ``i``)."""
+        return self._adjacency[:2]
+
+    @cached_property
+    def neighbour_edges(self) -> np.ndarray:
+        """Index into :attr:`edges` of every entry of :attr:`neighbours` ``nbr``."""
+        return self._adjacency[2]
+
+    @cached_property
+    def _adjacency(self):
+        E = self.edges
+        e = len(E)
+        src, dst = np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]]
+        order = np.argsort(src, kind="stable")  # the edges are sorted: two sorted runs
+        offsets = np.zeros(self.n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(src, minlength=self.n), out=offsets[1:])
+        return offsets, dst[order], order % max(e, 1)
+
+
+def edge_topology(F, n: int) -> EdgeTopology:
+    """:class:`EdgeTopology` of the triangles ``F (m, 3)`` over ``n`` vertices: one sort of the ``3 m`` corner keys."""
+    F = np.asarray(F, dtype=np.int64)
+    n = int(n)
+    m = len(F)
+    # the edge opposite corner k joins F[:, k+1] and F[:, k+2]
+    a, b = F[:, [1, 2, 0]].ravel(), F[:, [2, 0, 1]].ravel()
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    key = lo * n + hi
+    real = np.flatnonzero(lo != hi)
+    order = real[np.argsort(key[real])]
+    ks = key[order]
+    new = np.empty(ks.size, dtype=bool)
+    if ks.size:
+        new[0] = True
+        np.not_equal(ks[1:], ks[:-1], out=new[1:])
+    eid = np.cumsum(new) - 1
+    corner_edge = np.full(3 * m, -1, dtype=np.int64)
+    corner_edge[order] = eid
+    uk = ks[new]
+    edges = np.stack([uk // n, uk % n], axis=1) if uk.size else np.empty((0, 2), dtype=np.int64)
+    return EdgeTopology(n, F, edges, corner_edge.reshape(m, 3), np.bincount(eid, minlength=len(uk)), order)
+
+
 def boundary_vertices(F: np.ndarray, n: int) -> np.ndarray:
     """``(n,)`` bool: vertices on an edge that belongs to exactly one face."""
-    F = np.asarray(F)
-    F = np.asarray(F, dtype=np.int64)
-    a = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
-    b = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    key, count = np.unique((lo * n + hi)[lo != hi], return_counts=True)
-    once = key[count == 1]
-    on = np.zeros(n, dtype=bool)
-    on[once // n] = True
-    on[once % n] = True
-    return on
+    return edge_topology(F, n).boundary
 
 
-def _corner_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """``(m, 3)`` interior angle at each corner (atan2 form: accurate for slivers, 0 for a degenerate corner)."""
-    A = np.empty((len(F), 3))
-    for k in range(3):
-        a = V[F[:, (k + 1) % 3]] - V[F[:, k]]
-        b = V[F[:, (k + 2) % 3]] - V[F[:, k]]
-        A[:, k] = np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
-    return A
+def _corner_geometry(V: np.ndarray, F: np.ndarray):
+    """Per corner: interior angle and clamped cotangent ``(m, 3)``; per face: twice the area ``(m,)``.
+
+    One cross product a face (its norm is the sine term of all three
+    corners).  Angles in the atan2 form (accurate for slivers, 0 for a
+    degenerate corner); cotangents clamped to ``+-TOL.max_cot`` as in
+    :func:`canonforms.canon.operators.cotangents`.
+    """
+    P0, P1, P2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    e0, e1, e2 = P2 - P1, P0 - P2, P1 - P0  # the edge opposite each corner
+    c = np.cross(e2, -e1)
+    dbl = np.sqrt(np.einsum("ij,ij->i", c, c))
+    cos = np.stack([-np.einsum("ij,ij->i", e2, e1), -np.einsum("ij,ij->i", e0, e2),
+                    -np.einsum("ij,ij->i", e1, e0)], axis=1)
+    angles = np.arctan2(dbl[:, None], cos)
+    sin = np.maximum(dbl[:, None], np.abs(cos) / TOL.max_cot + 1e-300)
+    cot = np.clip(cos / sin, -TOL.max_cot, TOL.max_cot)
+    return angles, cot, dbl
 
 
-def angle_defect(V, F) -> np.ndarray:
+def _defect(F, n, angles, topo):
+    ang = np.bincount(F.ravel(), weights=angles.ravel(), minlength=n)
+    used = np.bincount(F.ravel(), minlength=n) > 0
+    full = np.where(topo.boundary, np.pi, 2.0 * np.pi)
+    return np.where(used, full - ang, 0.0)
+
+
+def _check_topology(topo, F, n):
+    if topo is None:
+        return edge_topology(F, n)
+    if not isinstance(topo, EdgeTopology) or topo.n != n or topo.corner_edge.shape != F.shape:
+        raise ValueError(f"topology must be the EdgeTopology of these faces ({len(F)} faces, {n} vertices)")
+    return topo
+
+
+def angle_defect(V, F, *, topology: EdgeTopology | None = None) -> np.ndarray:
     """Integrated Gaussian curvature ``K (n,)`` by angle defect (module docstring: boundary convention).
 
     Parameters
     ----------
     V : (n, 3) array_like
     F : (m, 3) array_like of int
+    topology : EdgeTopology, optional
+        :func:`edge_topology` of ``F``, if already found.
 
     Returns
     -------
@@ -114,13 +250,12 @@ def angle_defect(V, F) -> np.ndarray:
     """
     V, F = _faces_of(V, F)
     n = len(V)
-    ang = np.bincount(F.ravel(), weights=_corner_angles(V, F).ravel(), minlength=n)
-    used = np.bincount(F.ravel(), minlength=n) > 0
-    full = np.where(boundary_vertices(F, n), np.pi, 2.0 * np.pi)
-    return np.where(used, full - ang, 0.0)
+    topo = _check_topology(topology, F, n)
+    return _defect(F, n, _corner_geometry(V, F)[0], topo)
 
 
-def conformal_factor(V, F, *, K=None, solver: str = "auto", device=None, rtol: float = 1e-10) -> np.ndarray:
+def conformal_factor(V, F, *, K=None, topology: EdgeTopology | None = None, solver: str = "auto", device=None,
+                     rtol: float = 1e-10) -> np.ndarray:
     """The conformal factor ``phi (n,)`` of Ben-Chen & Gotsman (2008); see the module docstring.
 
     Parameters
@@ -129,6 +264,8 @@ def conformal_factor(V, F, *, K=None, solver: str = "auto", device=None, rtol: f
     F : (m, 3) array_like of int
     K : (n,) array_like, optional
         The angle defect of ``(V, F)`` if already computed (:func:`angle_defect`).
+    topology : EdgeTopology, optional
+        :func:`edge_topology` of ``F``, if already found.
     solver : {"auto", "factor", "cg"}
         ``"factor"``: host sparse LU.  ``"cg"``: Jacobi-preconditioned CG on
         the Warp device ``device`` to relative residual ``rtol``; where it
@@ -153,35 +290,67 @@ def conformal_factor(V, F, *, K=None, solver: str = "auto", device=None, rtol: f
         No faces, NaN/inf coordinates, or a component of zero area (every
         face degenerate): the target curvature ``K_T`` is undefined there;
         an unknown ``solver``, or ``"cg"`` on an OpenCL device.
+
+    Notes
+    -----
+    The Laplacian is assembled here from the edge list (the cotangent
+    weights of :func:`canonforms.canon.operators.cotan_laplacian`, same
+    clamping) with the pinned rows left out, so one pass over the corners
+    gives the curvature, the vertex areas and the system: on the host for
+    ``"factor"``, on the Warp device for ``"cg"``
+    (:class:`canonforms.kernels.cotan_system.CotanSystem`, which keeps the
+    matrix on the device for the solve).
     """
     if solver not in ("auto", "factor", "cg"):
         raise ValueError(f"solver must be 'auto', 'factor' or 'cg', got {solver!r}")
     V, F = _faces_of(V, F)
     n = len(V)
-    if K is None:
-        K = angle_defect(V, F)
-    else:
+    topo = _check_topology(topology, F, n)
+    if K is not None:
         K = np.asarray(K, dtype=np.float64)
         if K.shape != (n,) or not np.all(np.isfinite(K)):
             raise ValueError(f"K must be ({n},) finite, got shape {K.shape}")
-    area = vertex_areas(V, F)
-    n_comp, lab = vertex_components(F, n)  # -1: a vertex in no face (phi = 0, not solved for)
+    on_device = None
+    if solver != "factor":
+        from ..kernels.device import resolve_device
+
+        dev = resolve_device(device)
+        if solver == "cg" and not dev.is_warp:
+            raise ValueError(f"solver='cg' runs on Warp devices (cpu / cuda), got {dev.name}")
+        if solver == "cg" or dev.is_cuda:
+            on_device = dev.name
+    n_comp, lab = topo.components  # -1: a vertex in no face (phi = 0, not solved for)
     used = np.flatnonzero(lab >= 0)
     lab_used = lab[used]
-    comp_area = np.bincount(lab_used, weights=area[used], minlength=n_comp)
-    comp_K = np.bincount(lab_used, weights=K[used], minlength=n_comp)
-    if np.any(comp_area <= 0):
-        raise ValueError("a connected component has zero area (all its faces degenerate): no conformal factor")
-    rhs = K.copy()
-    rhs[used] -= comp_K[lab_used] * area[used] / comp_area[lab_used]
-    L = cotan_laplacian(V, F).tocsr()
     # pin the lowest vertex of every component (labels are numbered in that order)
     pin = lab < 0
     pin[used[np.unique(lab_used, return_index=True)[1]]] = True
     keep = np.flatnonzero(~pin)
-    phi = np.zeros(n)
-    if len(keep):
-        phi[keep] = _solve_pinned(L[keep][:, keep], rhs[keep], solver, device, rtol)
+    K_given = K
+    phi = None
+    if on_device is not None:
+        from ..kernels.cotan_system import CotanSystem
+
+        eoff = np.zeros(len(topo.edges) + 1, dtype=np.int64)
+        np.cumsum(topo.edge_faces, out=eoff[1:])
+        cs = CotanSystem(V, F, edge_offsets=eoff, edge_corners=topo.edge_corners,
+                         vertex_offsets=topo.vertex_corners[0], vertex_corners=topo.vertex_corners[1],
+                         nbr_offsets=topo.neighbours[0], nbr=topo.neighbours[1], nbr_edges=topo.neighbour_edges,
+                         boundary=topo.boundary, pinned=pin, max_cot=TOL.max_cot, device=on_device)
+        area = cs.area
+        rhs, comp_area = _poisson_rhs(cs.K if K_given is None else K_given, area, n_comp, lab, pin)
+        x = _device_solve(cs, rhs, keep, rtol) if len(keep) else np.zeros(0)
+        if x is not None:
+            phi = np.zeros(n)
+            phi[keep] = x
+    if phi is None:  # the host LU: asked for, or the device CG fell back
+        angles, cot, dbl = _corner_geometry(V, F)
+        area = np.bincount(F.ravel(), weights=np.repeat(dbl / 6.0, 3), minlength=n)
+        rhs, comp_area = _poisson_rhs(_defect(F, n, angles, topo) if K_given is None else K_given, area, n_comp,
+                                      lab, pin)
+        phi = np.zeros(n)
+        if len(keep):
+            phi[keep] = symmetric_factor(_pinned_laplacian(topo, cot, keep)).solve(rhs[keep])
     # zero area-weighted mean on every component
     mean = np.bincount(lab_used, weights=area[used] * phi[used], minlength=n_comp) / comp_area
     phi[used] -= mean[lab_used]
@@ -190,22 +359,59 @@ def conformal_factor(V, F, *, K=None, solver: str = "auto", device=None, rtol: f
     return phi
 
 
-def _solve_pinned(Lr, rhs, solver, device, rtol):
-    """``Lr x = rhs`` for the pinned (positive-definite) Laplacian: host LU or device CG (see conformal_factor)."""
-    if solver != "factor":
-        from ..kernels.device import resolve_device
+def _poisson_rhs(K, area, n_comp, lab, pin):
+    """``K - K_T`` (0 on pinned rows) and the component areas; a component of zero area is an error."""
+    used = np.flatnonzero(lab >= 0)
+    lab_used = lab[used]
+    comp_area = np.bincount(lab_used, weights=area[used], minlength=n_comp)
+    comp_K = np.bincount(lab_used, weights=K[used], minlength=n_comp)
+    if np.any(comp_area <= 0):
+        raise ValueError("a connected component has zero area (all its faces degenerate): no conformal factor")
+    rhs = K.copy()
+    rhs[used] -= comp_K[lab_used] * area[used] / comp_area[lab_used]
+    rhs[pin] = 0.0
+    return rhs, comp_area
 
-        dev = resolve_device(device)
-        if solver == "cg" or dev.is_cuda:
-            from ..kernels.sparse_solve import spd_cg
 
-            res = spd_cg(Lr, rhs, device=dev.name, rtol=rtol)
-            if res.converged:
-                return res.x
-            warnings.warn(f"conformal factor: CG stopped at relative residual {res.residual:.1e} after "
-                          f"{res.iterations} iterations (rtol {rtol:.0e}); solved by the host LU instead",
-                          RuntimeWarning, stacklevel=3)
-    return symmetric_factor(Lr).solve(rhs)
+def _device_solve(cs, rhs, keep, rtol):
+    """CG on the device-assembled system; ``None`` (with a warning) where it cannot be trusted: host LU then."""
+    if np.any(cs.diag[keep] <= 0):
+        warnings.warn("conformal factor: the cotangent Laplacian has a non-positive diagonal entry (not positive "
+                      "definite); solved by the host LU instead", RuntimeWarning, stacklevel=3)
+        return None
+    from ..kernels.device import warp
+
+    wp = warp()
+    d = cs.system.device
+    bnorm = float(np.linalg.norm(rhs))
+    if bnorm == 0.0:
+        return np.zeros(len(keep))
+    X = wp.zeros(len(rhs), dtype=wp.float64, device=d)
+    iterations, residual = cs.system.solve(wp.array(rhs, dtype=wp.float64, device=d), X, rtol=rtol,
+                                           maxiter=len(rhs), check_every=25, bnorm=bnorm)
+    if np.isfinite(residual) and residual <= 10 * rtol:
+        return X.numpy()[keep]
+    warnings.warn(f"conformal factor: CG stopped at relative residual {residual:.1e} after "
+                  f"{iterations} iterations (rtol {rtol:.0e}); solved by the host LU instead",
+                  RuntimeWarning, stacklevel=3)
+    return None
+
+
+def _pinned_laplacian(topo: EdgeTopology, cot: np.ndarray, keep: np.ndarray) -> sp.csr_matrix:
+    """The PSD cotangent Laplacian restricted to the rows and columns ``keep`` (CSR, sorted indices)."""
+    ce = topo.corner_edge.ravel()
+    real = ce >= 0
+    w = np.bincount(ce[real], weights=0.5 * cot.ravel()[real], minlength=len(topo.edges))
+    E = topo.edges
+    d = np.bincount(E.ravel(), weights=np.repeat(w, 2), minlength=topo.n)
+    idx = np.full(topo.n, -1, dtype=np.int64)
+    idx[keep] = np.arange(len(keep))
+    a, b = idx[E[:, 0]], idx[E[:, 1]]
+    both = (a >= 0) & (b >= 0) & (w != 0)
+    a, b, w = a[both], b[both], w[both]
+    k = len(keep)
+    diag = np.arange(k)
+    return sp.csr_matrix((np.r_[-w, -w, d[keep]], (np.r_[a, b, diag], np.r_[b, a, diag])), shape=(k, k))
 
 
 def normalise_factor(phi) -> np.ndarray:
@@ -239,7 +445,7 @@ def ring_adjacency(F, n: int, rings: int = 2) -> sp.csr_matrix:
     return R.astype(bool)
 
 
-def local_maxima(values, F, *, rings: int = 2) -> np.ndarray:
+def local_maxima(values, F, *, rings: int = 2, topology: EdgeTopology | None = None) -> np.ndarray:
     """Indices of the vertices whose value beats every vertex within ``rings`` edges.
 
     Parameters
@@ -248,6 +454,8 @@ def local_maxima(values, F, *, rings: int = 2) -> np.ndarray:
     F : (m, 3) array_like of int
     rings : int
         Neighbourhood radius in edges (2: the 2-ring, Pickup et al.).
+    topology : EdgeTopology, optional
+        :func:`edge_topology` of ``F``, if already found.
 
     Returns
     -------
@@ -273,13 +481,15 @@ def local_maxima(values, F, *, rings: int = 2) -> np.ndarray:
     rank[order] = np.arange(n)
     # the closed r-ring maximum of the ranks by r max-passes over the closed 1-ring (no r-ring matrix):
     # i is a strict maximum of its r-ring iff its rank is the closed r-ring maximum
-    A1 = ring_adjacency(F, n, 1)
-    has = np.diff(A1.indptr) > 0
-    starts = A1.indptr[:-1][has]
+    F = np.asarray(F, dtype=np.int64)
+    topo = _check_topology(topology, F, n)
+    offsets, nbr = topo.neighbours
+    has = np.diff(offsets) > 0
+    starts = offsets[:-1][has]
     best = rank.copy()
     for _ in range(rings):
         nb = best.copy()
-        nb[has] = np.maximum(best[has], np.maximum.reduceat(best[A1.indices], starts))
+        nb[has] = np.maximum(best[has], np.maximum.reduceat(best[nbr], starts))
         best = nb
     idx = np.flatnonzero(has & (rank == best))
     return idx[np.argsort(-rank[idx], kind="stable")]

@@ -126,7 +126,8 @@ def _check_start(X0, n):
 
 def _stress1(csr: PairCSR, X: np.ndarray, stress: float) -> float:
     P = csr.pairs
-    d2 = np.sum((X[P[:, 0]] - X[P[:, 1]]) ** 2, axis=1)
+    e = X[P[:, 0]] - X[P[:, 1]]
+    d2 = np.einsum("ij,ij->i", e, e)
     den = float(np.dot(csr.pair_weight, d2))
     return float(np.sqrt(stress / den)) if den > 0 else 0.0
 
@@ -209,7 +210,8 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
     if solver == "cg":
         if not op.device.is_warp:
             raise ValueError(f"solver='cg' needs a Warp device (cpu / cuda), got {op.device.name}; use 'factor'")
-        n_comp, labels = _graph_components(weight_laplacian(csr), directed=False)
+        n_comp, labels = _graph_components(sp.csr_matrix((np.ones(len(csr.nbr), dtype=np.int8), csr.nbr, csr.offsets),
+                                                         shape=(n, n)), directed=False)
         first = np.unique(labels, return_index=True)[1]
         pinned = np.zeros(n, dtype=bool)
         pinned[first] = True

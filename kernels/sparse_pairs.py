@@ -30,7 +30,7 @@ class SparseSmacofTuning:
     cuda_graph : bool
         On CUDA, record the ``cg_iters`` CG iterations of a step once as a
         CUDA graph (``wp.ScopedCapture``) and replay it every step: one
-        graph launch instead of about ``7 * cg_iters`` kernel launches.
+        graph launch instead of about ``3 * cg_iters`` kernel launches.
         The same kernels on the same buffers: the result is unchanged.
         Ignored on the CPU.
     """

@@ -35,10 +35,16 @@ component of the pair graph (a translation of that component).  Two solvers:
 * host factorisation (:class:`canonforms.canon.sparse_mds.LaplacianSolver`):
   one vertex a component pinned, the rest factored once by sparse LU, the
   result centred per component -- equal to ``V+ B(X) X`` exactly;
-* :meth:`SparseGuttmanOperator.cg_steps` (Warp devices): Jacobi-preconditioned
+* :meth:`SparseGuttmanOperator.cg_run` (Warp devices): Jacobi-preconditioned
   conjugate gradient on the device, warm-started at the current ``X`` (pinned
   vertices kept at 0), a fixed number of iterations a step, so a whole run is
-  a queue of launches with one small read-back a step (the stress).  Any
+  a queue of launches with one small read-back a step (the stress).  Three
+  launches a CG iteration: ``Q = V P`` with the block sums of ``P . Q``; the
+  ``X, R, Z`` update with the block sums of ``R . Z`` (its step length read
+  from the sums of the launch before, double-buffered); the new direction.
+  Each thread adds the few block sums itself (fixed order: deterministic),
+  so no reduction launch sits between them.  A step's launches are recorded
+  once (arguments packed once) and replayed.  Any
   number of CG iterations started at ``X`` lowers the majorising quadratic
   ``tr(Y^T V Y) - 2 tr(Y^T B(X) X)`` (CG minimises it over a growing Krylov
   space containing the start), so the stress still never increases: an
@@ -60,6 +66,9 @@ wp = warp()
 wp.set_module_options({"enable_backward": False})
 
 __all__ = ["SparseSmacofTuning", "SPARSE_SMACOF_DEFAULT", "PairCSR", "SparseGuttmanOperator"]
+
+#: most blocks of a CG dot product on CUDA (each thread of the next launch adds their sums)
+_CG_BLOCKS = 64
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -102,32 +111,6 @@ def _sum_partials(a: wp.array(dtype=wp.float32), partial: wp.array(dtype=wp.floa
         partial[blk] = wp.tile_extract(t, 0)
 
 
-@wp.kernel
-def _dot_partials(a: wp.array(dtype=wp.vec3), b: wp.array(dtype=wp.vec3), partial: wp.array(dtype=wp.vec3d)):
-    # column-wise dot products of two (n, 3) arrays, per block, accumulated in float64
-    blk, lane = wp.tid()
-    n = a.shape[0]
-    nb = partial.shape[0]
-    B = wp.block_dim()
-    s = wp.vec3d(0.0)
-    i = blk * B + lane
-    while i < n:
-        s += wp.vec3d(wp.cw_mul(a[i], b[i]))
-        i += nb * B
-    t = wp.tile_sum(wp.tile(s, preserve_type=True))
-    if lane == 0:
-        partial[blk] = wp.tile_extract(t, 0)
-
-
-@wp.kernel
-def _dot_finish(partial: wp.array(dtype=wp.vec3d), scal: wp.array(dtype=wp.vec3d), slot: int):
-    # one thread: the block sums in a fixed order
-    s = wp.vec3d(0.0)
-    for k in range(partial.shape[0]):
-        s += partial[k]
-    scal[slot] = s
-
-
 @wp.func
 def _lap_row(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
              wsum: float, P: wp.array(dtype=wp.vec3), i: int):
@@ -137,34 +120,13 @@ def _lap_row(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w
     return acc
 
 
-@wp.kernel
-def _cg_start(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-              wsum: wp.array(dtype=wp.float32), pinned: wp.array(dtype=wp.int32), rhs: wp.array(dtype=wp.vec3),
-              X: wp.array(dtype=wp.vec3), R: wp.array(dtype=wp.vec3), Z: wp.array(dtype=wp.vec3),
-              P: wp.array(dtype=wp.vec3)):
-    # R = rhs - V X, Z = R / diag(V), P = Z; pinned rows are 0 throughout
-    i = wp.tid()
-    if pinned[i] != 0:
-        R[i] = wp.vec3(0.0)
-        Z[i] = wp.vec3(0.0)
-        P[i] = wp.vec3(0.0)
-        return
-    r = rhs[i] - _lap_row(offsets, nbr, w, wsum[i], X, i)
-    z = r / wsum[i]
-    R[i] = r
-    Z[i] = z
-    P[i] = z
-
-
-@wp.kernel
-def _lap_apply(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-               wsum: wp.array(dtype=wp.float32), pinned: wp.array(dtype=wp.int32), P: wp.array(dtype=wp.vec3),
-               Q: wp.array(dtype=wp.vec3)):
-    i = wp.tid()
-    if pinned[i] != 0:
-        Q[i] = wp.vec3(0.0)
-        return
-    Q[i] = _lap_row(offsets, nbr, w, wsum[i], P, i)
+@wp.func
+def _block_total(part: wp.array(dtype=wp.vec3d), buf: int, nb: int):
+    # the nb block sums of buffer buf, added in a fixed order
+    s = wp.vec3d(0.0)
+    for k in range(nb):
+        s += part[buf * nb + k]
+    return s
 
 
 @wp.func
@@ -178,24 +140,86 @@ def _ratio(a: wp.vec3d, b: wp.vec3d):
 
 
 @wp.kernel
-def _cg_xr(scal: wp.array(dtype=wp.vec3d), s_rz: int, s_pq: int, wsum: wp.array(dtype=wp.float32),
-           pinned: wp.array(dtype=wp.int32), P: wp.array(dtype=wp.vec3), Q: wp.array(dtype=wp.vec3),
-           X: wp.array(dtype=wp.vec3), R: wp.array(dtype=wp.vec3), Z: wp.array(dtype=wp.vec3)):
-    i = wp.tid()
-    if pinned[i] != 0:
-        return
-    alpha = _ratio(scal[s_rz], scal[s_pq])
-    X[i] = X[i] + wp.cw_mul(alpha, P[i])
-    r = R[i] - wp.cw_mul(alpha, Q[i])
-    R[i] = r
-    Z[i] = r / wsum[i]
+def _cg_start(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+              wsum: wp.array(dtype=wp.float32), pinned: wp.array(dtype=wp.int32), rhs: wp.array(dtype=wp.vec3),
+              X: wp.array(dtype=wp.vec3), R: wp.array(dtype=wp.vec3), Z: wp.array(dtype=wp.vec3),
+              P: wp.array(dtype=wp.vec3), rz: wp.array(dtype=wp.vec3d)):
+    # R = rhs - V X, Z = P = R / diag(V) (pinned rows 0 throughout); block sums of r . z into buffer 0
+    blk, lane = wp.tid()
+    n = X.shape[0]
+    nb = rz.shape[0] // 2
+    B = wp.block_dim()
+    s = wp.vec3d(0.0)
+    i = blk * B + lane
+    while i < n:
+        r = wp.vec3(0.0)
+        if pinned[i] == 0:
+            r = rhs[i] - _lap_row(offsets, nbr, w, wsum[i], X, i)
+        z = r / wsum[i]
+        R[i] = r
+        Z[i] = z
+        P[i] = z
+        s += wp.vec3d(wp.cw_mul(r, z))
+        i += nb * B
+    t = wp.tile_sum(wp.tile(s, preserve_type=True))
+    if lane == 0:
+        rz[blk] = wp.tile_extract(t, 0)
 
 
 @wp.kernel
-def _cg_p(scal: wp.array(dtype=wp.vec3d), s_new: int, s_old: int, Z: wp.array(dtype=wp.vec3),
-          P: wp.array(dtype=wp.vec3)):
+def _cg_apply(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
+              wsum: wp.array(dtype=wp.float32), pinned: wp.array(dtype=wp.int32), P: wp.array(dtype=wp.vec3),
+              Q: wp.array(dtype=wp.vec3), pq: wp.array(dtype=wp.vec3d)):
+    # Q = V P (pinned rows 0); block sums of p . q
+    blk, lane = wp.tid()
+    n = P.shape[0]
+    nb = pq.shape[0]
+    B = wp.block_dim()
+    s = wp.vec3d(0.0)
+    i = blk * B + lane
+    while i < n:
+        q = wp.vec3(0.0)
+        if pinned[i] == 0:
+            q = _lap_row(offsets, nbr, w, wsum[i], P, i)
+        Q[i] = q
+        s += wp.vec3d(wp.cw_mul(P[i], q))
+        i += nb * B
+    t = wp.tile_sum(wp.tile(s, preserve_type=True))
+    if lane == 0:
+        pq[blk] = wp.tile_extract(t, 0)
+
+
+@wp.kernel
+def _cg_update(pq: wp.array(dtype=wp.vec3d), rz: wp.array(dtype=wp.vec3d), old: int,
+               wsum: wp.array(dtype=wp.float32), P: wp.array(dtype=wp.vec3), Q: wp.array(dtype=wp.vec3),
+               X: wp.array(dtype=wp.vec3), R: wp.array(dtype=wp.vec3), Z: wp.array(dtype=wp.vec3)):
+    # alpha = (r . z) / (p . q); X += alpha P, R -= alpha Q, Z = R / diag; block sums of r . z into buffer 1 - old
+    blk, lane = wp.tid()
+    n = P.shape[0]
+    nb = pq.shape[0]
+    B = wp.block_dim()
+    alpha = _ratio(_block_total(rz, old, nb), _block_total(pq, 0, nb))
+    s = wp.vec3d(0.0)
+    i = blk * B + lane
+    while i < n:
+        X[i] = X[i] + wp.cw_mul(alpha, P[i])
+        r = R[i] - wp.cw_mul(alpha, Q[i])
+        z = r / wsum[i]
+        R[i] = r
+        Z[i] = z
+        s += wp.vec3d(wp.cw_mul(r, z))
+        i += nb * B
+    t = wp.tile_sum(wp.tile(s, preserve_type=True))
+    if lane == 0:
+        rz[(1 - old) * nb + blk] = wp.tile_extract(t, 0)
+
+
+@wp.kernel
+def _cg_direction(rz: wp.array(dtype=wp.vec3d), latest: int, Z: wp.array(dtype=wp.vec3), P: wp.array(dtype=wp.vec3)):
+    # P = Z + beta P, beta = (r . z)_latest / (r . z)_previous
     i = wp.tid()
-    beta = _ratio(scal[s_new], scal[s_old])
+    nb = rz.shape[0] // 2
+    beta = _ratio(_block_total(rz, latest, nb), _block_total(rz, 1 - latest, nb))
     P[i] = Z[i] + wp.cw_mul(beta, P[i])
 
 
@@ -336,40 +360,47 @@ class SparseGuttmanOperator:
         wsum = wp.array(np.where(pinned, 1.0, self.csr.wsum).astype(np.float32), dtype=wp.float32, device=d)
         pin = wp.array(pinned.astype(np.int32), dtype=wp.int32, device=d)
         R, Z, P, Q = (wp.zeros(n, dtype=wp.vec3, device=d) for _ in range(4))
-        dpart = wp.zeros(self._nb, dtype=wp.vec3d, device=d)
-        scal = wp.zeros(2 * cg_iters + 1, dtype=wp.vec3d, device=d)
+        # every thread of a CG step adds the nb block sums itself: few blocks (one on the CPU, which runs one
+        # thread at a time anyway)
+        nb = min(self._nb, _CG_BLOCKS) if self._B > 1 else 1
+        pq = wp.zeros(nb, dtype=wp.vec3d, device=d)
+        rz = wp.zeros(2 * nb, dtype=wp.vec3d, device=d)
         self._X.assign(wp.array(X32, dtype=wp.vec3, device=d))
-        g = [self._off, self._nbr, self._w]
+        g = [self._off, self._nbr, self._w, wsum, pin]
+        B = self._B
 
-        def dot(a, b, slot):
-            wp.launch_tiled(_dot_partials, dim=[self._nb], inputs=[a, b, dpart], block_dim=self._B, device=d)
-            wp.launch(_dot_finish, dim=1, inputs=[dpart, scal, slot], device=d)
+        # the launches of one SMACOF step, their arguments packed once and replayed every step
+        kw = {"block_dim": B, "device": d, "record_cmd": True}
+        step = [wp.launch_tiled(_cg_start, dim=[nb], inputs=g + [self._BX, self._X, R, Z, P, rz], **kw)]
+        for k in range(cg_iters):
+            old = k % 2
+            step.append(wp.launch_tiled(_cg_apply, dim=[nb], inputs=g + [P, Q, pq], **kw))
+            step.append(wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, old, wsum, P, Q, self._X, R, Z], **kw))
+            if k + 1 < cg_iters:
+                step.append(wp.launch(_cg_direction, dim=n, inputs=[rz, 1 - old, Z, P], device=d, record_cmd=True))
+        passes = [wp.launch(_guttman_pairs, dim=n, device=d, record_cmd=True,
+                            inputs=[self._off, self._nbr, self._delta, self._w, self._X, self._BX, self._stress]),
+                  wp.launch_tiled(_sum_partials, dim=[self._nb], inputs=[self._stress, self._partial],
+                                  block_dim=self._B, device=d, record_cmd=True)]
 
-        def cg_step():
-            wp.launch(_cg_start, dim=n, inputs=g + [wsum, pin, self._BX, self._X, R, Z, P], device=d)
-            dot(R, Z, 0)
-            for k in range(cg_iters):
-                wp.launch(_lap_apply, dim=n, inputs=g + [wsum, pin, P, Q], device=d)
-                dot(P, Q, 2 * k + 1)
-                wp.launch(_cg_xr, dim=n, inputs=[scal, 2 * k, 2 * k + 1, wsum, pin, P, Q, self._X, R, Z], device=d)
-                if k + 1 < cg_iters:
-                    dot(R, Z, 2 * k + 2)
-                    wp.launch(_cg_p, dim=n, inputs=[scal, 2 * k + 2, 2 * k, Z, P], device=d)
+        def run(cmds):
+            for c in cmds:
+                c.launch()
 
         graph = None
         history = []
         for it in range(max_iter + 1):
-            self._launch_pass()
-            s = self._stress_sum()
+            run(passes)
+            s = float(np.sum(self._partial.numpy()))
             history.append(s)
             if it == max_iter or s <= 0.0 or (it > 0 and history[-2] / s - 1.0 < rtol):
                 break
             if self.tuning.cuda_graph and not wp.get_device(d).is_cpu:
                 if graph is None:
                     with wp.ScopedCapture(device=d) as cap:
-                        cg_step()
+                        run(step)
                     graph = cap.graph
                 wp.capture_launch(graph)
             else:
-                cg_step()
+                run(step)
         return self._X.numpy().astype(np.float64), history

@@ -1,28 +1,40 @@
 """Sparse symmetric positive-definite solve on a Warp device: Jacobi-preconditioned conjugate gradient.
 
 ``A x = b`` for a ``scipy.sparse`` SPD matrix ``A`` (a mesh Laplacian with
-one vertex a connected component pinned, in this library), run by Warp's own
-solver (:func:`warp.optim.linear.cg`) on a float64 BSR copy of ``A`` with 1x1
-blocks and the diagonal (Jacobi) preconditioner
-(:func:`warp.optim.linear.preconditioner`, ``"diag"``).  This is what keeps a
-whole-mesh Poisson solve on the GPU, where the host's sparse LU would be the
-largest stage of a full-resolution form.
+one vertex a connected component pinned, in this library), on a float64 CSR
+copy of ``A``.  This is what keeps a whole-mesh Poisson solve on the GPU,
+where the host's sparse LU would be the largest stage of a full-resolution
+form.
 
 Algorithm and tolerances
 ------------------------
-Preconditioned CG (Hestenes & Stiefel 1952) started at ``x0`` (zero unless
-given), stopped when the recursively updated residual satisfies
-``|b - A x| <= rtol |b|`` (checked every ``check_every`` iterations, so up to
-``check_every - 1`` iterations past that point) or after ``maxiter``
-iterations.  The true residual ``|b - A x| / |b|`` is then recomputed in
-float64 on the host (one sparse product) and returned; it is what
-``converged`` tests.  On mesh Laplacians Jacobi-CG needs ``O(sqrt(n))``
-iterations a digit (about 450 at 10k and 1,550 at 50k vertices to
-``rtol = 1e-10``), and the solution agrees with a sparse LU's to about
-``rtol`` relative to its range.
+Preconditioned CG (Hestenes & Stiefel 1952) with the diagonal (Jacobi)
+preconditioner, started at ``x0`` (zero unless given), stopped when the
+recursively updated residual satisfies ``|b - A x| <= rtol |b|`` (checked
+every ``check_every`` iterations, so up to ``check_every - 1`` iterations
+past that point) or after ``maxiter`` iterations.  The true residual
+``|b - A x| / |b|`` is then recomputed in float64 on the host (one sparse
+product) and returned; it is what ``converged`` tests.  On mesh Laplacians
+Jacobi-CG needs ``O(sqrt(n))`` iterations a digit (about 450 at 10k and
+1,550 at 50k vertices to ``rtol = 1e-10``), and the solution agrees with a
+sparse LU's to about ``rtol`` relative to its range.
 
-Everything is float64 on the device; the result is deterministic on a given
-device (Warp's reductions run in a fixed order).
+Kernels
+-------
+Three launches an iteration, each one thread a row:
+
+1. ``q = A p`` (one thread walks its CSR row) and the block sums of ``p . q``;
+2. ``x += alpha p``, ``r -= alpha q``, ``z = r / diag(A)`` and the block sums
+   of ``r . z`` and ``r . r``, with ``alpha = (r . z) / (p . q)`` read from
+   the block sums of steps 1 and 2 of the previous iteration;
+3. ``p = z + beta p``, ``beta`` the ratio of the new and the old ``r . z``.
+
+Each thread adds the (at most ``max_blocks``) block sums itself in a fixed
+order, so there is no separate reduction launch and no atomic; the ``r . z``
+sums are double-buffered so that step 2 never overwrites what it reads.  On
+CUDA the ``check_every`` iterations between two checks are captured once as
+a CUDA graph and replayed.  Everything is float64 on the device; the result
+is deterministic on a given device.
 """
 
 from __future__ import annotations
@@ -34,7 +46,128 @@ import scipy.sparse as sp
 
 from .device import resolve_device, warp
 
-__all__ = ["CgResult", "spd_cg"]
+wp = warp()
+wp.set_module_options({"enable_backward": False})
+
+__all__ = ["CgResult", "DeviceSystem", "spd_cg"]
+
+#: most blocks of a block-sum (every thread of the next step adds this many partial sums)
+_MAX_BLOCKS = 128
+_BLOCK = 256
+
+
+@wp.func
+def _row(off: wp.array(dtype=wp.int32), col: wp.array(dtype=wp.int32), val: wp.array(dtype=wp.float64),
+         diag: wp.array(dtype=wp.float64), P: wp.array(dtype=wp.float64), i: int):
+    # (A p)_i = diag_i p_i + the off-diagonal entries of row i
+    q = diag[i] * P[i]
+    for k in range(off[i], off[i + 1]):
+        q += val[k] * P[col[k]]
+    return q
+
+
+@wp.kernel
+def _cg_apply(off: wp.array(dtype=wp.int32), col: wp.array(dtype=wp.int32), val: wp.array(dtype=wp.float64),
+              diag: wp.array(dtype=wp.float64), P: wp.array(dtype=wp.float64), Q: wp.array(dtype=wp.float64),
+              part: wp.array(dtype=wp.float64)):
+    # q = A p over a grid-stride loop; the block's share of p . q
+    blk, lane = wp.tid()
+    n = P.shape[0]
+    nb = part.shape[0]
+    B = wp.block_dim()
+    s = wp.float64(0.0)
+    i = blk * B + lane
+    while i < n:
+        q = _row(off, col, val, diag, P, i)
+        Q[i] = q
+        s += P[i] * q
+        i += nb * B
+    t = wp.tile_sum(wp.tile(s))
+    if lane == 0:
+        part[blk] = wp.tile_extract(t, 0)
+
+
+@wp.func
+def _sum_pq(part: wp.array(dtype=wp.float64)):
+    s = wp.float64(0.0)
+    for k in range(part.shape[0]):
+        s += part[k]
+    return s
+
+
+@wp.func
+def _sum_rz(part: wp.array(dtype=wp.vec2d), buf: int):
+    # r . z of buffer buf (blocks buf*nb .. buf*nb + nb - 1)
+    nb = part.shape[0] // 2
+    s = wp.float64(0.0)
+    for k in range(nb):
+        s += part[buf * nb + k][0]
+    return s
+
+
+@wp.kernel
+def _cg_update(pq: wp.array(dtype=wp.float64), rz: wp.array(dtype=wp.vec2d), old: int,
+               diag: wp.array(dtype=wp.float64), P: wp.array(dtype=wp.float64), Q: wp.array(dtype=wp.float64),
+               X: wp.array(dtype=wp.float64), R: wp.array(dtype=wp.float64), Z: wp.array(dtype=wp.float64)):
+    # x += alpha p, r -= alpha q, z = r / diag; the block's share of (r . z, r . r) into buffer 1 - old
+    blk, lane = wp.tid()
+    n = P.shape[0]
+    nb = rz.shape[0] // 2
+    B = wp.block_dim()
+    den = _sum_pq(pq)
+    alpha = wp.float64(0.0)
+    if den > wp.float64(0.0):
+        alpha = _sum_rz(rz, old) / den
+    s = wp.vec2d(wp.float64(0.0), wp.float64(0.0))
+    i = blk * B + lane
+    while i < n:
+        X[i] = X[i] + alpha * P[i]
+        r = R[i] - alpha * Q[i]
+        z = r / diag[i]
+        R[i] = r
+        Z[i] = z
+        s += wp.vec2d(r * z, r * r)
+        i += nb * B
+    t = wp.tile_sum(wp.tile(s, preserve_type=True))
+    if lane == 0:
+        rz[(1 - old) * nb + blk] = wp.tile_extract(t, 0)
+
+
+@wp.kernel
+def _cg_direction(rz: wp.array(dtype=wp.vec2d), latest: int, Z: wp.array(dtype=wp.float64),
+                  P: wp.array(dtype=wp.float64)):
+    # p = z + beta p, beta = (r . z)_new / (r . z)_old
+    i = wp.tid()
+    den = _sum_rz(rz, 1 - latest)
+    beta = wp.float64(0.0)
+    if den > wp.float64(0.0):
+        beta = _sum_rz(rz, latest) / den
+    P[i] = Z[i] + beta * P[i]
+
+
+@wp.kernel
+def _cg_start(off: wp.array(dtype=wp.int32), col: wp.array(dtype=wp.int32), val: wp.array(dtype=wp.float64),
+              diag: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.float64), X: wp.array(dtype=wp.float64),
+              R: wp.array(dtype=wp.float64), Z: wp.array(dtype=wp.float64), P: wp.array(dtype=wp.float64),
+              rz: wp.array(dtype=wp.vec2d)):
+    # r = b - A x, z = p = r / diag; the block's share of (r . z, r . r) into buffer 0
+    blk, lane = wp.tid()
+    n = X.shape[0]
+    nb = rz.shape[0] // 2
+    B = wp.block_dim()
+    s = wp.vec2d(wp.float64(0.0), wp.float64(0.0))
+    i = blk * B + lane
+    while i < n:
+        r = b[i] - _row(off, col, val, diag, X, i)
+        z = r / diag[i]
+        R[i] = r
+        Z[i] = z
+        P[i] = z
+        s += wp.vec2d(r * z, r * r)
+        i += nb * B
+    t = wp.tile_sum(wp.tile(s, preserve_type=True))
+    if lane == 0:
+        rz[blk] = wp.tile_extract(t, 0)
 
 
 @dataclass(frozen=True)
@@ -81,6 +214,100 @@ def _check(A, b, x0):
     return A, b, x0
 
 
+
+
+class DeviceSystem:
+    """An SPD matrix on a Warp device as its diagonal and its off-diagonal entries by row (CSR), all float64.
+
+    Parameters
+    ----------
+    offsets : (n + 1,) wp.array of int32
+    columns : wp.array of int32
+        Column of every off-diagonal entry (row ``i``: ``offsets[i] .. offsets[i + 1] - 1``).
+    values : wp.array of float64
+        The off-diagonal entries.
+    diag : (n,) wp.array of float64
+        The diagonal, positive (the caller checks; a pinned row is ``1`` with no entries).
+    device : str
+        The Warp device the arrays live on.
+    """
+
+    def __init__(self, offsets, columns, values, diag, device: str):
+        self.offsets, self.columns, self.values, self.diag = offsets, columns, values, diag
+        self.n = diag.shape[0]
+        self.device = device
+
+    @classmethod
+    def from_scipy(cls, A: sp.csr_matrix, device: str) -> DeviceSystem:
+        """Upload a host CSR matrix (diagonal split from the rest)."""
+        A = A.tocoo()
+        off = A.row != A.col
+        n = A.shape[0]
+        rows, cols, vals = A.row[off], A.col[off], A.data[off]
+        order = np.argsort(rows, kind="stable")
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(np.bincount(rows, minlength=n), out=offsets[1:])
+        diag = np.bincount(A.row[~off], weights=A.data[~off], minlength=n)
+        return cls(wp.array(offsets, dtype=wp.int32, device=device),
+                   wp.array(cols[order].astype(np.int32), dtype=wp.int32, device=device),
+                   wp.array(vals[order], dtype=wp.float64, device=device),
+                   wp.array(diag, dtype=wp.float64, device=device), device)
+
+    def solve(self, b, x, *, rtol: float, maxiter: int, check_every: int, bnorm: float) -> tuple[int, float]:
+        """Run CG on ``A x = b`` (``b``, ``x``: float64 device arrays; ``x`` holds the start and gets the result).
+
+        Returns ``(iterations, true relative residual |b - A x| / bnorm)``, the
+        residual recomputed from ``x`` on the device.
+        """
+        d, n = self.device, self.n
+        gpu = not wp.get_device(d).is_cpu
+        # the Warp CPU runs one thread at a time: one block of one thread, no partial sums to add
+        B = _BLOCK if gpu else 1
+        nb = int(min(_MAX_BLOCKS, -(-n // B))) if gpu else 1
+        f64 = wp.float64
+        R, Z, P, Q = (wp.zeros(n, dtype=f64, device=d) for _ in range(4))
+        pq = wp.zeros(nb, dtype=f64, device=d)
+        rz = wp.zeros(2 * nb, dtype=wp.vec2d, device=d)
+        A = [self.offsets, self.columns, self.values, self.diag]
+
+        def rnorm(buf):
+            return float(np.sqrt(abs(np.sum(rz.numpy()[buf * nb:(buf + 1) * nb, 1]))))
+
+        # the three launches of an iteration for either parity, arguments packed once
+        kw = {"block_dim": B, "device": d, "record_cmd": True}
+        cmds = [[wp.launch_tiled(_cg_apply, dim=[nb], inputs=A + [P, Q, pq], **kw),
+                 wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, old, self.diag, P, Q, x, R, Z], **kw),
+                 wp.launch(_cg_direction, dim=n, inputs=[rz, 1 - old, Z, P], device=d, record_cmd=True)]
+                for old in (0, 1)]
+
+        def iterations(k0, count):
+            for k in range(k0, k0 + count):
+                for c in cmds[k % 2]:
+                    c.launch()
+
+        start = wp.launch_tiled(_cg_start, dim=[nb], inputs=A + [b, x, R, Z, P, rz], **kw)
+        start.launch()
+        tol = rtol * bnorm
+        done = 0
+        res = rnorm(0)
+        graphs = {}
+        while res > tol and np.isfinite(res) and done < maxiter:
+            count = min(check_every, maxiter - done)
+            if gpu and count == check_every:
+                key = done % 2  # the parity of the chunk's first iteration picks the buffers
+                if key not in graphs:
+                    with wp.ScopedCapture(device=d) as cap:
+                        iterations(done, count)
+                    graphs[key] = cap.graph
+                wp.capture_launch(graphs[key])
+            else:
+                iterations(done, count)
+            done += count
+            res = rnorm(done % 2)
+        start.launch()  # the true residual b - A x of the result (R, Z, P are scratch now)
+        return done, rnorm(0) / bnorm
+
+
 def spd_cg(A, b, *, device=None, rtol: float = 1e-10, maxiter: int | None = None, x0=None,
            check_every: int = 25) -> CgResult:
     """Solve ``A x = b`` (``A`` sparse SPD) by Jacobi-preconditioned CG on a Warp device (module docstring).
@@ -99,7 +326,8 @@ def spd_cg(A, b, *, device=None, rtol: float = 1e-10, maxiter: int | None = None
     x0 : (n,) array_like, optional
         Start (default 0).
     check_every : int
-        Iterations between convergence checks (each one a small read-back).
+        Iterations between convergence checks (each one a small read-back;
+        on CUDA, the length of the captured graph).
 
     Returns
     -------
@@ -121,19 +349,11 @@ def spd_cg(A, b, *, device=None, rtol: float = 1e-10, maxiter: int | None = None
     if bnorm == 0.0:
         return CgResult(np.zeros(n), 0, 0.0, True)
 
-    wp = warp()
-    import warp.optim.linear as wpl
-    import warp.sparse as wps
-
-    coo = A.tocoo()
-    with wp.ScopedDevice(dev.warp_name):
-        Ad = wps.bsr_from_triplets(n, n, wp.array(coo.row.astype(np.int32), dtype=wp.int32),
-                                   wp.array(coo.col.astype(np.int32), dtype=wp.int32),
-                                   wp.array(coo.data, dtype=wp.float64), prune_numerical_zeros=False)
-        bd = wp.array(b, dtype=wp.float64)
-        xd = wp.array(np.zeros(n) if x0 is None else x0, dtype=wp.float64)
-        M = wpl.preconditioner(Ad, "diag")
-        iterations, _, _ = wpl.cg(Ad, bd, xd, tol=rtol, maxiter=maxiter, M=M, check_every=check_every)
-        x = xd.numpy()
+    d = dev.warp_name
+    system = DeviceSystem.from_scipy(A, d)
+    X = wp.array(np.zeros(n) if x0 is None else x0, dtype=wp.float64, device=d)
+    iterations, _ = system.solve(wp.array(b, dtype=wp.float64, device=d), X, rtol=rtol, maxiter=maxiter,
+                                 check_every=check_every, bnorm=bnorm)
+    x = X.numpy()
     residual = float(np.linalg.norm(b - A @ x) / bnorm)
-    return CgResult(x, int(iterations), residual, bool(np.isfinite(residual) and residual <= 10 * rtol))
+    return CgResult(x, iterations, residual, bool(np.isfinite(residual) and residual <= 10 * rtol))

@@ -41,6 +41,12 @@ tree on CUDA; one thread walks all vertices on the Warp CPU).  Kernels run
 in float32; a sweep's result matches a float64 numpy sweep to about
 ``1e-6`` of the coordinates' magnitude (tests/test_unfold.py).
 
+On CUDA, runs of ``tuning.check_every`` sweeps (plain or Chebyshev) are
+captured once as a CUDA graph and replayed; the Chebyshev weights then come
+from a device array read through a device counter, so the replayed graph
+needs no new arguments.  The launches are the same as without the graph and
+so is the result.
+
 Kernels do not allocate or validate; :class:`UnfoldKernel` does.
 """
 
@@ -203,6 +209,23 @@ def _project_cheb(X: wp.array(dtype=wp.vec3), P: wp.array(dtype=wp.vec3), rowptr
 
 
 @wp.kernel
+def _project_cheb_seq(X: wp.array(dtype=wp.vec3), P: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32),
+                      nbr: wp.array(dtype=wp.int32), lo: wp.array(dtype=wp.float32), hi: wp.array(dtype=wp.float32),
+                      w: wp.array(dtype=wp.float32), omega: wp.float32, wcs: wp.array(dtype=wp.float32),
+                      at: wp.array(dtype=wp.int32), Y: wp.array(dtype=wp.vec3)):
+    # _project_cheb with the weight wcs[at[0]] read on the device (a CUDA graph replays it unchanged)
+    i = wp.tid()
+    xi = _jacobi_point(X, rowptr, nbr, lo, hi, w, omega, i)
+    p = P[i]
+    Y[i] = p + wcs[at[0]] * (xi - p)
+
+
+@wp.kernel
+def _advance(at: wp.array(dtype=wp.int32)):
+    at[0] = at[0] + 1
+
+
+@wp.kernel
 def _violation(X: wp.array(dtype=wp.vec3), rowptr: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
                lo: wp.array(dtype=wp.float32), hi: wp.array(dtype=wp.float32), out: wp.array(dtype=wp.float32)):
     # out_i = max_k |excess_k| / lo_k over the constraints of vertex i
@@ -309,6 +332,7 @@ class UnfoldKernel:
             self._C = [wp.array(v, device=d) for v in (crp, cnbr, lo, hi, w)]
             self._viol = wp.empty(n, dtype=wp.float32, device=d)
             self._cheb_cmds = {}
+            self._graphs = {}
         else:
             import pyopencl as cl
 
@@ -347,17 +371,47 @@ class UnfoldKernel:
                         self._X[1], np.int32(n))
         self._swap()
 
-    def project(self, sweeps: int, omega: float) -> None:
-        """``sweeps`` Jacobi sweeps of the constraint projection with relaxation ``omega``."""
+    @property
+    def _cuda(self) -> bool:
+        return self.device.is_warp and not self.device.is_cpu
+
+    def _replay(self, key, record) -> None:
+        """Run ``record()`` (launches that also rotate the position buffers) as a CUDA graph.
+
+        Captured once per ``key`` and starting buffers, then replayed; the
+        buffer rotation the launches made is applied again on every replay.
+        """
+        start = tuple(id(b) for b in self._X)
+        entry = self._graphs.get((key, start))
+        if entry is None:
+            with wp.ScopedCapture(device=self.device.warp_name) as cap:
+                record()
+            entry = self._graphs[(key, start)] = (cap.graph, list(self._X))
+        wp.capture_launch(entry[0])
+        self._X = list(entry[1])
+
+    def _sweep_plain(self, omega: float) -> None:
         dev, n = self.device, self.n
-        for _ in range(int(sweeps)):
-            if dev.is_warp:
-                wp.launch(_project, dim=n, inputs=[self._X[0], *self._C, float(omega), self._X[1]],
-                          device=dev.warp_name)
-            else:
-                self._k["project"](self._queue, (n,), None, self._X[0], *self._C, np.float32(omega), self._X[1],
-                                   np.int32(n))
-            self._swap()
+        if dev.is_warp:
+            wp.launch(_project, dim=n, inputs=[self._X[0], *self._C, float(omega), self._X[1]], device=dev.warp_name)
+        else:
+            self._k["project"](self._queue, (n,), None, self._X[0], *self._C, np.float32(omega), self._X[1],
+                               np.int32(n))
+        self._swap()
+
+    def project(self, sweeps: int, omega: float) -> None:
+        """``sweeps`` Jacobi sweeps of the constraint projection with relaxation ``omega``.
+
+        On CUDA, runs of ``tuning.check_every`` sweeps are replayed as one
+        CUDA graph (the same launches: the result is unchanged).
+        """
+        left = int(sweeps)
+        chunk = self.tuning.check_every
+        while self._cuda and left >= chunk:
+            self._replay(("plain", float(omega), chunk), lambda: [self._sweep_plain(omega) for _ in range(chunk)])
+            left -= chunk
+        for _ in range(left):
+            self._sweep_plain(omega)
 
     def violation(self) -> float:
         """Largest relative constraint violation ``|excess| / lo`` (0 without constraints)."""
@@ -407,19 +461,43 @@ class UnfoldKernel:
             The violation at return.
         """
         done, v = 0, self.violation()
+        seq = None
         if rho > 0 and v > tol and max_sweeps > 0:
             self._copy_current_to_prev()
             weights = chebyshev_sequence(rho)
+            if self._cuda:
+                # the weights on the device, read through a device counter: a graph of check_every sweeps
+                # replays for every run of them
+                d = self.device.warp_name
+                seq = (wp.array(chebyshev_weights(max_sweeps, rho).astype(np.float32), dtype=wp.float32, device=d),
+                       wp.zeros(1, dtype=wp.int32, device=d))
+        chunk = self.tuning.check_every
         while v > tol and done < max_sweeps:
-            s = min(self.tuning.check_every, max_sweeps - done)
-            if rho > 0:
+            s = min(chunk, max_sweeps - done)
+            if seq is not None:
+                if s == chunk:
+                    self._replay(("cheb", float(omega), chunk, id(seq[0])),
+                                 lambda: [self._sweep_cheb_seq(omega, seq) for _ in range(chunk)])
+                else:
+                    for _ in range(s):
+                        self._sweep_cheb_seq(omega, seq)
+            elif rho > 0:
                 for wc in itertools.islice(weights, s):
                     self._sweep_cheb(omega, wc)
             else:
                 self.project(s, omega)
             done += s
             v = self.violation()
+        if seq is not None:
+            self._graphs = {k: g for k, g in self._graphs.items() if k[0][0] != "cheb"}  # tied to this call's arrays
         return done, v
+
+    def _sweep_cheb_seq(self, omega: float, seq) -> None:
+        d, n = self.device.warp_name, self.n
+        wp.launch(_project_cheb_seq, dim=n, inputs=[self._X[0], self._X[2], *self._C, float(omega), seq[0], seq[1],
+                                                    self._X[1]], device=d)
+        wp.launch(_advance, dim=1, inputs=[seq[1]], device=d)
+        self._X = [self._X[1], self._X[2], self._X[0]]
 
     def _copy_current_to_prev(self):
         if self.device.is_warp:

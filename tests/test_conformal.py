@@ -6,14 +6,18 @@ import numpy as np
 import pytest
 
 from canonforms.canon.conformal import (
+    _corner_geometry,
+    _pinned_laplacian,
     angle_defect,
     boundary_vertices,
     conformal_factor,
+    edge_topology,
     local_maxima,
     normalise_factor,
 )
 from canonforms.canon.mesh import sorted_unique
-from canonforms.canon.operators import cotan_laplacian, vertex_areas
+from canonforms.canon.operators import cotan_laplacian, cotangents, vertex_areas
+from canonforms.canon.validate import vertex_components
 from canonforms.canon.quality import unique_edges
 from meshes import SPIKE_TIPS, icosphere, spiked_sphere
 
@@ -141,3 +145,47 @@ def test_bad_input():
         angle_defect(V, np.zeros((0, 3), int))
     with pytest.raises(ValueError, match="zero area"):
         conformal_factor(np.zeros_like(V), F)
+
+
+def test_edge_topology_matches_the_separate_computations():
+    # two components, a vertex in no face, and a face with a repeated index
+    V, F = spiked_sphere(2)
+    Vb, Fb = icosphere(1)
+    n1 = len(V)
+    F2 = np.vstack([F, Fb + n1 + 1, [[0, 0, 1]]])
+    n = n1 + 1 + len(Vb)
+    topo = edge_topology(F2, n)
+    np.testing.assert_array_equal(topo.edges, unique_edges(F2))
+    # the edge opposite corner k joins the other two corners; -1 only for the self "edge" of (0, 0, 1)
+    for k in range(3):
+        i, j = F2[:, (k + 1) % 3], F2[:, (k + 2) % 3]
+        ce = topo.corner_edge[:, k]
+        ok = i != j
+        assert np.all(ce[~ok] == -1)
+        np.testing.assert_array_equal(topo.edges[ce[ok]], np.sort(np.c_[i[ok], j[ok]], axis=1))
+    count, labels = topo.components
+    ref_count, ref_labels = vertex_components(F2, n)
+    assert count == ref_count == 2
+    np.testing.assert_array_equal(labels, ref_labels)
+    assert labels[n1] == -1
+    # an open mesh: its rim is the boundary, as the edge-count rule says
+    keep = np.all(V[F][:, :, 2] > -0.2, axis=1)
+    assert not edge_topology(F, n1).boundary.any()
+    rim = edge_topology(F[keep], n1).boundary
+    assert rim.any() and not rim[np.argmax(V[:, 2])]
+    offsets, nbr = topo.neighbours
+    assert set(nbr[offsets[0]:offsets[1]].tolist()) == set(np.r_[topo.edges[topo.edges[:, 0] == 0, 1],
+                                                                 topo.edges[topo.edges[:, 1] == 0, 0]].tolist())
+
+
+def test_one_pass_geometry_equals_the_operators():
+    V, F = spiked_sphere(3)
+    angles, cot, dbl = _corner_geometry(V, F)
+    np.testing.assert_allclose(cot, cotangents(V, F), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.bincount(F.ravel(), weights=np.repeat(dbl / 6, 3)), vertex_areas(V, F), rtol=1e-12)
+    # the corner angles of every face sum to pi
+    np.testing.assert_allclose(angles.sum(axis=1), np.pi, atol=1e-12)
+    keep = np.arange(1, len(V))
+    Lr = _pinned_laplacian(edge_topology(F, len(V)), cot, keep)
+    ref = cotan_laplacian(V, F).tocsr()[keep][:, keep]
+    assert abs(Lr - ref).max() < 1e-9 * abs(ref).max()

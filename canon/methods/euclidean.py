@@ -54,9 +54,8 @@ import time
 import numpy as np
 
 from ...kernels.sparse_pairs import SPARSE_SMACOF_DEFAULT
-from ..conformal import angle_defect, conformal_factor, local_maxima, normalise_factor
-from ..mesh import Mesh, unique_edges
-from ..meshops import connected_components
+from ..conformal import EdgeTopology, conformal_factor, edge_topology, local_maxima, normalise_factor
+from ..mesh import Mesh
 from ..registry import register
 from ..sparse_mds import SOLVERS, sparse_smacof
 
@@ -74,7 +73,8 @@ _EDGE_CLAMP = 1e-3
 _GAP = 0.1
 
 
-def feature_points(V, F, *, count: int | None = None, pad: bool, seed: int = 0, phi=None):
+def feature_points(V, F, *, count: int | None = None, pad: bool, seed: int = 0, phi=None,
+                   topology: EdgeTopology | None = None):
     """Feature points of one connected mesh: top conformal-factor 2-ring maxima.
 
     Parameters
@@ -89,6 +89,8 @@ def feature_points(V, F, *, count: int | None = None, pad: bool, seed: int = 0, 
         Seed of the padding draw.
     phi : (n,) array_like, optional
         The conformal factor, if already computed.
+    topology : EdgeTopology, optional
+        :func:`~canonforms.canon.conformal.edge_topology` of ``F``, if already found.
 
     Returns
     -------
@@ -96,12 +98,13 @@ def feature_points(V, F, *, count: int | None = None, pad: bool, seed: int = 0, 
     phi : (n,) float64, the conformal factor
     """
     n = len(V)
+    topology = edge_topology(F, n) if topology is None else topology
     if phi is None:
-        phi = conformal_factor(V, F)
+        phi = conformal_factor(V, F, topology=topology)
     k = int(round(np.sqrt(n))) if count is None else int(count)
     if k < 0:
         raise ValueError(f"count must be >= 0, got {k}")
-    idx = local_maxima(phi, F, rings=2)[:k]
+    idx = local_maxima(phi, F, rings=2, topology=topology)[:k]
     if pad and len(idx) < k:
         used = np.zeros(n, dtype=bool)
         used[idx] = True
@@ -113,15 +116,17 @@ def feature_points(V, F, *, count: int | None = None, pad: bool, seed: int = 0, 
 
 
 def euclidean_pairs(V, F, features, phi_normalised, *, beta: float, normalised: bool,
-                    feature_target: float = FEATURE_TARGET):
+                    feature_target: float = FEATURE_TARGET, topology: EdgeTopology | None = None):
     """The weighted pair list of the Euclidean canonical form (module docstring).
+
+    ``topology``: :func:`~canonforms.canon.conformal.edge_topology` of ``F``, if already found.
 
     Returns
     -------
     pairs : (p, 2) int64, delta : (p,) float64, weights : (p,) float64
         Edges first, then the feature pairs ``a < b`` (in feature order).
     """
-    E = unique_edges(F)
+    E = (edge_topology(F, len(V)) if topology is None else topology).edges
     le = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     floor = _EDGE_CLAMP * max(float(le.mean()) if len(le) else 0.0, np.finfo(float).tiny)
     we = beta / np.maximum(le, floor) ** 2
@@ -139,19 +144,18 @@ def euclidean_pairs(V, F, features, phi_normalised, *, beta: float, normalised: 
     return pairs, delta, np.r_[we, wf]
 
 
-def _component_form(V, F, *, beta, normalised, seed, max_iter, rtol, solver, device, tuning, stats):
-    t0 = time.perf_counter()
-    K = angle_defect(V, F)
+def _component_form(V, F, topo, *, beta, normalised, seed, max_iter, rtol, solver, device, tuning, stats, t0):
     t1 = time.perf_counter()
-    phi = conformal_factor(V, F, K=K, device=device)
+    phi = conformal_factor(V, F, topology=topo, device=device)
     t2 = time.perf_counter()
-    idx, _ = feature_points(V, F, pad=not normalised, seed=seed, phi=phi)
-    pairs, delta, w = euclidean_pairs(V, F, idx, normalise_factor(phi), beta=beta, normalised=normalised)
+    idx, _ = feature_points(V, F, pad=not normalised, seed=seed, phi=phi, topology=topo)
+    pairs, delta, w = euclidean_pairs(V, F, idx, normalise_factor(phi), beta=beta, normalised=normalised,
+                                      topology=topo)
     t3 = time.perf_counter()
     res = sparse_smacof(pairs, delta, w, V, max_iter=max_iter, rtol=rtol, solver=solver, device=device, tuning=tuning)
     stats.append({"n": len(V), "features": len(idx), "pairs": len(pairs), "n_iter": res.n_iter,
                   "stress": res.stress, "solver": res.solver,
-                  "seconds": {"curvature": t1 - t0, "conformal_factor": t2 - t1, "features": t3 - t2,
+                  "seconds": {"topology": t1 - t0, "conformal_factor": t2 - t1, "features": t3 - t2,
                               "smacof_setup": res.timings["setup"], "iterations": res.timings["iterations"]}})
     return res.X
 
@@ -163,8 +167,8 @@ def euclidean_embedding(mesh: Mesh, *, beta: float, normalised: bool, seed: int 
 
     ``stats``, if a list, receives one dict a component (vertices, feature
     points, pairs, Guttman steps, final stress, solver, and the seconds of
-    each stage: curvature, conformal factor, features, SMACOF setup,
-    iterations).
+    each stage: topology (the edge list), conformal factor (curvature
+    included), features, SMACOF setup, iterations).
     """
     if not (np.isfinite(beta) and beta > 0):
         raise ValueError(f"beta must be a positive finite number, got {beta}")
@@ -179,16 +183,23 @@ def euclidean_embedding(mesh: Mesh, *, beta: float, normalised: bool, seed: int 
         raise ValueError("mesh has zero extent (all vertices at one point)")
     V = (V0 - c) / r
     stats = [] if stats is None else stats
-    n_comp, lab = connected_components(mesh)
+    t0 = time.perf_counter()
+    topo = edge_topology(F, n)
+    n_comp, lab = topo.components
     X = np.zeros((n, 3))
     forms = []
     for comp in range(n_comp):
-        vid = np.flatnonzero(lab == comp)
-        remap = np.full(n, -1, dtype=np.int64)
-        remap[vid] = np.arange(len(vid))
-        Fc = remap[F[lab[F[:, 0]] == comp]]
-        Xc = _component_form(V[vid], Fc, beta=beta, normalised=normalised, seed=seed + comp, max_iter=max_iter,
-                             rtol=rtol, solver=solver, device=device, tuning=tuning, stats=stats)
+        if n_comp == 1 and used.all():
+            vid, Vc, Fc, tc = np.arange(n), V, F, topo  # the usual case: the whole mesh, its topology
+        else:
+            t0 = time.perf_counter()
+            vid = np.flatnonzero(lab == comp)
+            remap = np.full(n, -1, dtype=np.int64)
+            remap[vid] = np.arange(len(vid))
+            Vc, Fc = V[vid], remap[F[lab[F[:, 0]] == comp]]
+            tc = edge_topology(Fc, len(vid))
+        Xc = _component_form(Vc, Fc, tc, beta=beta, normalised=normalised, seed=seed + comp, max_iter=max_iter,
+                             rtol=rtol, solver=solver, device=device, tuning=tuning, stats=stats, t0=t0)
         forms.append((vid, Xc - Xc.mean(axis=0)))
     # side by side along x, largest component first (at the origin)
     forms.sort(key=lambda t: -len(t[0]))
