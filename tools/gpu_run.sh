@@ -16,7 +16,8 @@
 #   compare     geodesics, smacof and cmbof for this tree and for another one, interleaved
 #               (OLD_SITE / OLD_BENCH: the other tree's installed site and bench/ folder)
 #   rows_tests  the tests of the later rows, 3D spatial pyramids and their kernels on CUDA alone
-#   euclidean skeleton spatial_pyramid
+#   euclidean   bench_euclidean.py --device cuda --repeats 5 (all sizes and solvers, the conformal-factor peer)
+#   skeleton spatial_pyramid
 #               bench_<name>.py --device cuda --quick (each under two minutes)
 #   unfold      bench_unfold.py at 1.5k, 5k and 15k; constrained_lian: bench_constrained_lian.py at 5k and 15k
 #   fullres     all pairs, classic MDS and LS-MDS at n = 2k, 10k, 50k on a sphere and a tube (bench_fullres.py);
@@ -72,11 +73,14 @@ for s in "$@"; do
       done ;;
     rows_tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 270 \
              python3 -m pytest -q $NPAR -p no:cacheprovider tests/test_sparse_smacof.py tests/test_sparse_solve.py tests/test_euclidean.py \
-             tests/test_conformal.py tests/test_unfold.py tests/test_arap_local.py tests/test_unfold_methods.py tests/test_fit.py \
+             tests/test_conformal.py tests/test_conformal_device.py tests/test_unfold.py tests/test_arap_local.py tests/test_unfold_methods.py tests/test_fit.py \
              tests/test_arap.py tests/test_segmentation.py tests/test_constrained_lian.py tests/test_skeleton.py \
              tests/test_skeleton_deform.py tests/test_skeleton_method.py tests/test_voxel.py tests/test_surf3d.py \
              tests/test_spatial_pyramid.py tests/test_order_free.py tests/test_tet.py tests/test_figures.py tests/test_messy_meshes.py 2>&1 | tee "$OUT/tests_rows_cuda.log" | tail -25 ;;
-    euclidean|skeleton|spatial_pyramid)
+    euclidean)  # every size and solver, 5 repeats (issue 14's targets are medians)
+           PYTHONPATH=$SITE timeout 240 python3 "$BENCH/bench_euclidean.py" --device cuda --repeats 5 --out "$OUT" 2>&1 \
+             | tee "$OUT/$s.log" | tail -40 ;;
+    skeleton|spatial_pyramid)
            PYTHONPATH=$SITE timeout 120 python3 "$BENCH/bench_$s.py" --device cuda --quick 2>&1 \
              | tee "$OUT/$s.log" | tail -12 ;;
     unfold)  # 1.5k, 5k and 15k (issue 16's sizes), 3 repeats below 15k

@@ -28,6 +28,10 @@ __all__ = ["available_frameworks", "check_options", "consecutive_runs", "distanc
 METRICS = ("nn", "ft", "st", "e", "dcg")
 
 
+#: retrieval processes sharing one GPU (module docstring of run_retrieval)
+_GPU_RETRIEVAL_PROCESSES = 2
+
+
 def available_frameworks() -> dict:
     """``{key: (label, class)}`` of the frameworks the library has, in the paper's order."""
     import canonforms.retrieval as R
@@ -179,10 +183,11 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
     ``(framework label, method, message)`` for framework errors.  Missing
     forms are left out of the ranking (logged, counted in the tables); the
     ``psb_dir`` matrix of such a method then comes with its own ``.cla`` of the
-    models it ranks.  With ``jobs > 1`` on a host device the matrices that
-    are not cached are computed in that many spawned processes (the
-    frameworks alternated); results, log lines and files come in the same
-    order, with the same values, as with ``jobs = 1``.
+    models it ranks.  With ``jobs > 1`` the matrices that are not cached are
+    computed in that many spawned processes on a host device, in two on a GPU
+    (the frameworks alternated, so the host-bound CM-BOF of one method runs
+    beside the 3DSP of another); results, log lines and files come in the
+    same order, with the same values, as with ``jobs = 1``.
     """
     from tqdm import tqdm
 
@@ -213,11 +218,14 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
     todo = [(fkey, m, ok) for fkey, m, ok in plan
             if not all(p.is_file() for p in _seed_paths(fkey, fw_options.get(fkey, {}), seeds, job(fkey, m, ok)[1],
                                                        version, cache).values())]
-    if jobs > 1 and len(todo) > 1 and not _is_gpu(device):
+    # on a GPU at most two processes: the frameworks alternate, so a CM-BOF run (bounded by the host's
+    # SIFT threads) overlaps a 3DSP run (mostly device work) instead of queueing behind it
+    workers = min(jobs, _GPU_RETRIEVAL_PROCESSES) if _is_gpu(device) else jobs
+    if workers > 1 and len(todo) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
         for fkey, m, ok in _interleaved(todo):
             fs, keys, kw = job(fkey, m, ok)
             arrays = [(f.vertices, f.faces, f.name) for f in fs]
