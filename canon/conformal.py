@@ -72,6 +72,11 @@ __all__ = [
 ]
 
 
+#: CG iterations between two residual checks on the device (even: one captured CUDA graph serves every run
+#: of them, the parity of the double-buffered sums being the same at each start)
+_CG_CHECK = 50
+
+
 def _faces_of(V, F):
     V, F = as_mesh_arrays(V, F)
     if len(F) == 0:
@@ -388,7 +393,7 @@ def _device_solve(cs, rhs, keep, rtol):
         return np.zeros(len(keep))
     X = wp.zeros(len(rhs), dtype=wp.float64, device=d)
     iterations, residual = cs.system.solve(wp.array(rhs, dtype=wp.float64, device=d), X, rtol=rtol,
-                                           maxiter=len(rhs), check_every=25, bnorm=bnorm)
+                                           maxiter=len(rhs), check_every=_CG_CHECK, bnorm=bnorm)
     if np.isfinite(residual) and residual <= 10 * rtol:
         return X.numpy()[keep]
     warnings.warn(f"conformal factor: CG stopped at relative residual {residual:.1e} after "

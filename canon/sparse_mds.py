@@ -106,18 +106,24 @@ class SparseSmacofResult:
     stress : float, raw stress of ``X``
     history : list of float, raw stress of every configuration visited (``history[0]``: the start)
     n_iter : int, Guttman steps taken
-    stress1 : float, Kruskal's normalised Stress-1 ``sqrt(stress / sum w d_ij(X)^2)``
+    stress1 : float, Kruskal's normalised Stress-1 ``sqrt(stress / sum w d_ij(X)^2)`` (a property)
     timings : dict, seconds spent in ``setup`` (CSR, upload, factorisation) and ``iterations``
     solver : str, the solver used (``"auto"`` resolved)
+    csr : PairCSR, the pair list it was fitted to
     """
 
     X: np.ndarray
     stress: float
     history: list
     n_iter: int
-    stress1: float
     timings: dict = field(default_factory=dict)
     solver: str = "factor"
+    csr: PairCSR | None = field(default=None, repr=False)
+
+    @property
+    def stress1(self) -> float:
+        """Kruskal's Stress-1 of ``X`` (computed on demand: one pass over the pairs on the host)."""
+        return _stress1(self.csr, self.X, self.stress)
 
 
 def _check_start(X0, n):
@@ -231,5 +237,5 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
         if len(history) == 1:
             X = lin.center(X)
     t2 = time.perf_counter()
-    return SparseSmacofResult(X, history[-1], history, len(history) - 1, _stress1(csr, X, history[-1]),
-                              {"setup": t1 - t0, "iterations": t2 - t1}, solver)
+    return SparseSmacofResult(X, history[-1], history, len(history) - 1, {"setup": t1 - t0, "iterations": t2 - t1},
+                              solver, csr)

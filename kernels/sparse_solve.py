@@ -294,7 +294,7 @@ class DeviceSystem:
         while res > tol and np.isfinite(res) and done < maxiter:
             count = min(check_every, maxiter - done)
             if gpu and count == check_every:
-                key = done % 2  # the parity of the chunk's first iteration picks the buffers
+                key = done % 2  # the parity of the chunk's first iteration picks the buffers (even chunks: one graph)
                 if key not in graphs:
                     with wp.ScopedCapture(device=d) as cap:
                         iterations(done, count)

@@ -14,6 +14,7 @@
 #               (bench_smacof.py --large)
 #   cmbof       CM-BOF descriptors a model in a batch, clock matching (bench_cmbof.py)
 #   compare     geodesics, smacof and cmbof for this tree and for another one, interleaved
+#   compare_cmbof  cmbof alone, the two trees alternated twice
 #               (OLD_SITE / OLD_BENCH: the other tree's installed site and bench/ folder)
 #   rows_tests  the tests of the later rows, 3D spatial pyramids and their kernels on CUDA alone
 #   euclidean   bench_euclidean.py --device cuda --repeats 5 (all sizes and solvers, the conformal-factor peer)
@@ -70,6 +71,11 @@ for s in "$@"; do
       for fam in geodesics smacof cmbof; do
         echo "--- $fam old"; $fam "$OLD_SITE" "$OLD_BENCH" old
         echo "--- $fam new"; $fam "$SITE" "$BENCH" "$TAG"
+      done ;;
+    compare_cmbof)  # CM-BOF alone, the two trees alternated twice (its figures are bounded by host SIFT: noisy)
+      for r in 1 2; do
+        echo "--- cmbof old $r"; cmbof "$OLD_SITE" "$OLD_BENCH" "old_r$r"
+        echo "--- cmbof new $r"; cmbof "$SITE" "$BENCH" "${TAG}_r$r"
       done ;;
     rows_tests) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 270 \
              python3 -m pytest -q $NPAR -p no:cacheprovider tests/test_sparse_smacof.py tests/test_sparse_solve.py tests/test_euclidean.py \
