@@ -10,6 +10,7 @@ from canonforms.canon import Mesh
 from canonforms.retrieval import rectilinearity as pose_mod
 from canonforms.retrieval.pose import pose_normalise
 from canonforms.retrieval.rectilinearity import _scores, rectilinearity_rotation
+from conftest import BACKENDS, needs_opencl
 
 kp = pytest.importorskip("canonforms.kernels.pose")
 
@@ -54,13 +55,10 @@ def test_face_ranges(device, start, stop):
                                rtol=1e-6)
 
 
+@needs_opencl
 def test_opencl_double_float_accumulation():
     """The no-fp64 path (double-float pairs of floats), forced on an OpenCL device that has fp64."""
-    from canonforms.kernels import available_backends
-
-    ocl = [b for b in available_backends() if b.startswith("opencl")]
-    if not ocl:
-        pytest.skip("no OpenCL device")
+    ocl = [b for b in BACKENDS if b.startswith("opencl")]
     for m, k in ((1, 1), (257, 512), (100_000, 3)):
         N = _normals(m, seed=11)
         R = _rotations(k, seed=5)

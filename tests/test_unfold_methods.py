@@ -9,7 +9,7 @@ from canonforms.canon import METHODS, canonical_form
 from canonforms.canon.quality import edge_length_distortion, pose_residual
 from canonforms.retrieval.synthetic import generate_model
 
-from conftest import BACKENDS, needs_warp_cpu
+from conftest import BACKENDS, needs_opencl, needs_warp_cpu
 
 #: the rows run on the first test backend (the Warp CPU here, CUDA on the GPU box)
 DEV = BACKENDS[0]
@@ -82,10 +82,9 @@ def test_yusuf_topo_noise_is_finite():
 
 
 @needs_warp_cpu
+@needs_opencl
 def test_opencl_matches_cpu_form(pair):
     cl = [b for b in BACKENDS if b.startswith("opencl")]
-    if not cl:
-        pytest.skip("no OpenCL device")
     a = canonical_form(pair[0], "yusuf", device="cpu").vertices
     b = canonical_form(pair[0], "yusuf", device=cl[0]).vertices
     assert pose_residual(a, b) < 1e-2
