@@ -31,12 +31,24 @@ finger tips, where the curvature is concentrated) and constant on a round
 sphere.  The right-hand side sums to zero on every component, so the singular
 system is consistent: one vertex a component is pinned (``phi = 0``), the rest
 is solved -- on the host by a sparse LU (``scipy.sparse.linalg.splu``, exact to
-rounding), or on a Warp device by Jacobi-preconditioned conjugate gradient
-(:func:`canonforms.kernels.sparse_solve.spd_cg`, relative residual ``1e-10``;
-the default on CUDA, so a full-resolution form needs no host factorisation) --
-and ``phi`` is shifted to zero area-weighted mean on each component.  :func:`normalise_factor` maps
+rounding) on the numpy assembly, or on a Warp device, where the curvature,
+areas and pinned Laplacian are assembled
+(:class:`canonforms.kernels.cotan_system.CotanSystem`) and solved by
+Jacobi-preconditioned conjugate gradient
+(:class:`canonforms.kernels.sparse_solve.DeviceSystem`, relative residual
+``1e-10``) without leaving the device; the default on CUDA, so a
+full-resolution form needs no host factorisation -- and ``phi`` is shifted to
+zero area-weighted mean on each component.  :func:`normalise_factor` maps
 ``phi`` affinely onto ``[0, 1]`` (min-max over the whole mesh), the
 "normalised conformal factor" of Pickup et al.
+
+Edge topology
+-------------
+:func:`edge_topology` finds a mesh's edges once (one sort of the ``3 m``
+corner keys): the edge list, the edge opposite each corner, the faces of each
+edge (hence the boundary), the 1-ring by vertex and the connected components.
+The curvature, the factor, the maxima and the Euclidean rows' pair list all
+take it as ``topology=``.
 
 Local maxima
 ------------
