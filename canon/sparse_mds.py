@@ -41,6 +41,9 @@ __all__ = ["LaplacianSolver", "SparseSmacofResult", "sparse_smacof", "sparse_gut
 
 SOLVERS = ("auto", "factor", "cg")
 
+#: default drop of the preconditioned residual that ends a CG step (sparse_smacof's cg_tol)
+CG_TOL = 0.03
+
 
 def weight_laplacian(csr: PairCSR) -> sp.csr_matrix:
     """``V (n, n)``: ``V_ij = -sum of w over the pairs (i, j)``, ``V_ii = sum_j w_ij`` (PSD, rows sum to 0)."""
@@ -163,8 +166,8 @@ def sparse_guttman_step(pairs, delta, weights, X, *, device=None, tuning: Sparse
 
 
 def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float = 1e-3, solver: str = "auto",
-                  cg_iters: int = 10, device=None, tuning: SparseSmacofTuning = SPARSE_SMACOF_DEFAULT
-                  ) -> SparseSmacofResult:
+                  cg_iters: int = 10, cg_tol: float | None = CG_TOL, cg_max: int = 1000, device=None,
+                  tuning: SparseSmacofTuning = SPARSE_SMACOF_DEFAULT) -> SparseSmacofResult:
     """Sparse-weight SMACOF from ``X0`` (see the module docstring).
 
     Parameters
@@ -185,7 +188,18 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
         Host sparse LU (every device), device conjugate gradient (Warp
         devices), or ``"auto"``: CG on CUDA, the LU elsewhere.
     cg_iters : int
-        CG iterations a step (``solver="cg"`` only).
+        CG iterations between two convergence checks of a step (``solver="cg"`` only; even).
+    cg_tol : float or None
+        ``solver="cg"``: a step iterates until every column's
+        preconditioned residual has fallen by ``cg_tol`` from the step's
+        start (:data:`CG_TOL`; at most ``cg_max`` iterations), which makes it
+        the exact Guttman step to about that tolerance: the runs take the
+        factorisation's steps and end at its stress to about ``1e-5``
+        relative (tests/test_sparse_smacof.py).  ``None``: exactly
+        ``cg_iters`` iterations a step, an inexact majorisation step -- the
+        stress still never increases, but the stopping rule can then fire
+        early (a step that moved too little), at a higher stress.
+    cg_max : int
     device : None or str
     tuning : SparseSmacofTuning
         Launch shapes (no effect on the result beyond float32 rounding order).
@@ -222,7 +236,8 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
         pinned = np.zeros(n, dtype=bool)
         pinned[first] = True
         X -= X[first][labels]  # each component's pinned vertex at the origin
-        X, history = op.cg_run(X, pinned, max_iter=max_iter, rtol=rtol, cg_iters=cg_iters)
+        X, history = op.cg_run(X, pinned, max_iter=max_iter, rtol=rtol, cg_iters=cg_iters, cg_tol=cg_tol,
+                               cg_max=cg_max)
         count = np.bincount(labels, minlength=n_comp).astype(np.float64)
         for c in range(3):
             X[:, c] -= (np.bincount(labels, weights=X[:, c], minlength=n_comp) / count)[labels]

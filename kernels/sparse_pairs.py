@@ -28,8 +28,8 @@ class SparseSmacofTuning:
         Most blocks a reduction (stress, CG dot products) uses; their
         partial sums are added in a fixed order.
     cuda_graph : bool
-        On CUDA, record the ``cg_iters`` CG iterations of a step once as a
-        CUDA graph (``wp.ScopedCapture``) and replay it every step: one
+        On CUDA, record each chunk of ``cg_iters`` CG iterations of a step
+        once as a CUDA graph (``wp.ScopedCapture``) and replay it: one
         graph launch instead of about ``3 * cg_iters`` kernel launches.
         The same kernels on the same buffers: the result is unchanged.
         Ignored on the CPU.

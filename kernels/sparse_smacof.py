@@ -38,7 +38,9 @@ component of the pair graph (a translation of that component).  Two solvers:
 * :meth:`SparseGuttmanOperator.cg_run` (Warp devices): Jacobi-preconditioned
   conjugate gradient on the device, warm-started at the current ``X`` (pinned
   vertices kept at 0), a fixed number of iterations a step, so a whole run is
-  a queue of launches with one small read-back a step (the stress).  Three
+  a queue of launches with one small read-back a step (the stress), or --
+  with ``cg_tol`` -- until the step's preconditioned residual has dropped by
+  ``cg_tol`` (one more read-back every ``cg_iters`` iterations).  Three
   launches a CG iteration: ``Q = V P`` with the block sums of ``P . Q``; the
   ``X, R, Z`` update with the block sums of ``R . Z`` (its step length read
   from the sums of the launch before, double-buffered); the new direction.
@@ -325,7 +327,8 @@ class SparseGuttmanOperator:
 
     # -- device conjugate gradient ----------------------------------------------------------
 
-    def cg_run(self, X0, pinned, *, max_iter: int, rtol: float, cg_iters: int):
+    def cg_run(self, X0, pinned, *, max_iter: int, rtol: float, cg_iters: int, cg_tol: float | None = None,
+               cg_max: int = 0):
         """SMACOF entirely on a Warp device: pass, then ``cg_iters`` Jacobi-PCG iterations a step.
 
         Parameters
@@ -338,7 +341,15 @@ class SparseGuttmanOperator:
             One vertex of every connected component of the pair graph.
         max_iter, rtol : the stopping rule ``stress(k-1) / stress(k) - 1 < rtol``
         cg_iters : int
-            CG iterations a SMACOF step (warm-started at the current ``X``).
+            CG iterations a SMACOF step (warm-started at the current ``X``),
+            or with ``cg_tol`` the size of a chunk (even).
+        cg_tol : float or None
+            ``None``: exactly ``cg_iters`` iterations a step (an inexact
+            majorisation step).  Else further chunks of ``cg_iters``
+            iterations until every column's preconditioned residual
+            ``r . z`` has dropped by ``cg_tol^2`` from the step's start (one
+            small read-back a chunk), at most ``cg_max`` iterations.
+        cg_max : int
 
         Returns
         -------
@@ -348,6 +359,8 @@ class SparseGuttmanOperator:
             raise ValueError(f"the device CG solve runs on Warp devices only, got {self.device.name}")
         if cg_iters < 1:
             raise ValueError(f"cg_iters must be >= 1, got {cg_iters}")
+        if cg_tol is not None and cg_iters % 2:
+            raise ValueError(f"cg_tol needs an even cg_iters (the chunks reuse the double-buffered sums), got {cg_iters}")
         n, d = self.n, self._d
         X32 = _check_X(X0, n)
         pinned = np.asarray(pinned, dtype=bool)
@@ -371,13 +384,21 @@ class SparseGuttmanOperator:
 
         # the launches of one SMACOF step, their arguments packed once and replayed every step
         kw = {"block_dim": B, "device": d, "record_cmd": True}
-        step = [wp.launch_tiled(_cg_start, dim=[nb], inputs=g + [self._BX, self._X, R, Z, P, rz], **kw)]
-        for k in range(cg_iters):
+        start = wp.launch_tiled(_cg_start, dim=[nb], inputs=g + [self._BX, self._X, R, Z, P, rz], **kw)
+        step = [start]
+        more = []  # cg_iters further iterations, continuing the same CG (cg_tol)
+        for k in range(2 * cg_iters):
             old = k % 2
-            step.append(wp.launch_tiled(_cg_apply, dim=[nb], inputs=g + [P, Q, pq], **kw))
-            step.append(wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, old, wsum, P, Q, self._X, R, Z], **kw))
-            if k + 1 < cg_iters:
-                step.append(wp.launch(_cg_direction, dim=n, inputs=[rz, 1 - old, Z, P], device=d, record_cmd=True))
+            cmds = step if k < cg_iters else more
+            if k == cg_iters:
+                cmds.append(wp.launch(_cg_direction, dim=n, inputs=[rz, old, Z, P], device=d, record_cmd=True))
+            cmds.append(wp.launch_tiled(_cg_apply, dim=[nb], inputs=g + [P, Q, pq], **kw))
+            cmds.append(wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, old, wsum, P, Q, self._X, R, Z], **kw))
+            if (k + 1) % cg_iters:
+                cmds.append(wp.launch(_cg_direction, dim=n, inputs=[rz, 1 - old, Z, P], device=d, record_cmd=True))
+
+        def rz_sum(buf):
+            return np.sum(rz.numpy()[buf * nb:(buf + 1) * nb], axis=0)
         passes = [wp.launch(_guttman_pairs, dim=n, device=d, record_cmd=True,
                             inputs=[self._off, self._nbr, self._delta, self._w, self._X, self._BX, self._stress]),
                   wp.launch_tiled(_sum_partials, dim=[self._nb], inputs=[self._stress, self._partial],
@@ -387,7 +408,19 @@ class SparseGuttmanOperator:
             for c in cmds:
                 c.launch()
 
-        graph = None
+        graphs = {}
+        use_graph = self.tuning.cuda_graph and not wp.get_device(d).is_cpu
+
+        def replay(key, cmds):
+            if not use_graph:
+                run(cmds)
+                return
+            if key not in graphs:
+                with wp.ScopedCapture(device=d) as cap:
+                    run(cmds)
+                graphs[key] = cap.graph
+            wp.capture_launch(graphs[key])
+
         history = []
         for it in range(max_iter + 1):
             run(passes)
@@ -395,12 +428,15 @@ class SparseGuttmanOperator:
             history.append(s)
             if it == max_iter or s <= 0.0 or (it > 0 and history[-2] / s - 1.0 < rtol):
                 break
-            if self.tuning.cuda_graph and not wp.get_device(d).is_cpu:
-                if graph is None:
-                    with wp.ScopedCapture(device=d) as cap:
-                        run(step)
-                    graph = cap.graph
-                wp.capture_launch(graph)
-            else:
-                run(step)
+            if cg_tol is None:
+                replay("step", step)
+                continue
+            # iterate until the preconditioned residual r . z of every column has dropped by cg_tol^2
+            start.launch()
+            rz0 = rz_sum(0)
+            replay("first", step[1:])
+            done = cg_iters
+            while done < cg_max and not np.all(rz_sum(0) <= cg_tol * cg_tol * rz0):
+                replay("more", more)
+                done += cg_iters
         return self._X.numpy().astype(np.float64), history

@@ -107,21 +107,45 @@ def test_device_cg_majorises(device, rng):
         with pytest.raises(ValueError, match="Warp device"):
             sparse_smacof(P, delta, w, X, solver="cg", device=device)
         return
-    res = sparse_smacof(P, delta, w, X, max_iter=40, rtol=0.0, solver="cg", cg_iters=5, device=device)
+    res = sparse_smacof(P, delta, w, X, max_iter=40, rtol=0.0, solver="cg", cg_iters=5, cg_tol=None, device=device)
     h = np.array(res.history)
     # an inexact majorisation step: the stress still never increases
     assert np.all(np.diff(h) <= 1e-6 * h[0]), np.diff(h).max()
     exact = sparse_smacof(P, delta, w, X, max_iter=40, rtol=0.0, device=device)
     assert res.stress <= 1.05 * exact.stress
     # replaying the CG iterations as a CUDA graph (ignored on the CPU) runs the same kernels: same result
-    gr = sparse_smacof(P, delta, w, X, max_iter=40, rtol=0.0, solver="cg", cg_iters=5, device=device,
+    gr = sparse_smacof(P, delta, w, X, max_iter=40, rtol=0.0, solver="cg", cg_iters=5, cg_tol=None, device=device,
                        tuning=SparseSmacofTuning(cuda_graph=True))
     np.testing.assert_array_equal(gr.X, res.X)
     assert gr.history == res.history
     # one CG step with many iterations is the exact Guttman step
-    one = sparse_smacof(P, delta, w, X, max_iter=1, rtol=0.0, solver="cg", cg_iters=300, device=device)
+    one = sparse_smacof(P, delta, w, X, max_iter=1, rtol=0.0, solver="cg", cg_iters=300, cg_tol=None, device=device)
     Xr, _, _ = dense_reference(P, delta, w, X)
     np.testing.assert_allclose(one.X, Xr, atol=1e-4 * np.abs(Xr).max())
+
+
+def test_device_cg_to_tolerance_takes_the_factorisation_steps(device):
+    """The default CG step (to cg_tol) is the exact step: same stopping step, same stress (Pickup's rule)."""
+    if not resolve_device(device).is_warp:
+        pytest.skip("solver='cg' runs on Warp devices (checked by test_device_cg_majorises)")
+    from canonforms.canon.conformal import normalise_factor
+    from canonforms.canon.methods.euclidean import BETA_RANDOM, euclidean_pairs, feature_points
+    from canonforms.retrieval.synthetic import generate_model
+
+    m = generate_model("humanoid", 0, 0, n_vertices=1000)
+    V = m.vertices - m.vertices.mean(axis=0)
+    V = V / np.linalg.norm(V, axis=1).max()
+    idx, phi = feature_points(V, m.faces, pad=True)
+    P, delta, w = euclidean_pairs(V, m.faces, idx, normalise_factor(phi), beta=BETA_RANDOM, normalised=False)
+    exact = sparse_smacof(P, delta, w, V, solver="factor", device=device)
+    cg = sparse_smacof(P, delta, w, V, solver="cg", device=device)
+    assert cg.n_iter == exact.n_iter
+    assert abs(cg.stress - exact.stress) <= 1e-4 * exact.stress
+    # a fixed 10 iterations a step stops no later, never lower
+    short = sparse_smacof(P, delta, w, V, solver="cg", cg_tol=None, device=device)
+    assert short.n_iter <= exact.n_iter and short.stress >= cg.stress * (1 - 1e-6)
+    with pytest.raises(ValueError, match="even"):
+        sparse_smacof(P, delta, w, V, solver="cg", cg_iters=5, device=device)
 
 
 def test_exact_configuration_is_a_fixed_point(device, rng):
