@@ -360,7 +360,8 @@ class SparseGuttmanOperator:
         if cg_iters < 1:
             raise ValueError(f"cg_iters must be >= 1, got {cg_iters}")
         if cg_tol is not None and cg_iters % 2:
-            raise ValueError(f"cg_tol needs an even cg_iters (the chunks reuse the double-buffered sums), got {cg_iters}")
+            raise ValueError(f"cg_tol needs an even cg_iters (the chunks reuse the double-buffered sums), "
+                             f"got {cg_iters}")
         n, d = self.n, self._d
         X32 = _check_X(X0, n)
         pinned = np.asarray(pinned, dtype=bool)
@@ -385,17 +386,26 @@ class SparseGuttmanOperator:
         # the launches of one SMACOF step, their arguments packed once and replayed every step
         kw = {"block_dim": B, "device": d, "record_cmd": True}
         start = wp.launch_tiled(_cg_start, dim=[nb], inputs=g + [self._BX, self._X, R, Z, P, rz], **kw)
-        step = [start]
-        more = []  # cg_iters further iterations, continuing the same CG (cg_tol)
-        for k in range(2 * cg_iters):
-            old = k % 2
-            cmds = step if k < cg_iters else more
-            if k == cg_iters:
-                cmds.append(wp.launch(_cg_direction, dim=n, inputs=[rz, old, Z, P], device=d, record_cmd=True))
-            cmds.append(wp.launch_tiled(_cg_apply, dim=[nb], inputs=g + [P, Q, pq], **kw))
-            cmds.append(wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, old, wsum, P, Q, self._X, R, Z], **kw))
-            if (k + 1) % cg_iters:
-                cmds.append(wp.launch(_cg_direction, dim=n, inputs=[rz, 1 - old, Z, P], device=d, record_cmd=True))
+
+        def direction(latest):
+            return wp.launch(_cg_direction, dim=n, inputs=[rz, latest, Z, P], device=d, record_cmd=True)
+
+        def chunk():
+            # cg_iters iterations: apply, update, and a new direction between two of them
+            cmds = []
+            for k in range(cg_iters):
+                old = k % 2
+                if k:
+                    cmds.append(direction(old))
+                cmds.append(wp.launch_tiled(_cg_apply, dim=[nb], inputs=g + [P, Q, pq], **kw))
+                cmds.append(wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, old, wsum, P, Q, self._X, R, Z],
+                                            **kw))
+            return cmds
+
+        first = chunk()
+        # with cg_tol: cg_iters further iterations continuing the same CG (a direction from where it stopped;
+        # cg_iters is even, so the double-buffered sums are where the first chunk left them)
+        more = [direction(0)] + chunk() if cg_tol is not None else []
 
         def rz_sum(buf):
             return np.sum(rz.numpy()[buf * nb:(buf + 1) * nb], axis=0)
@@ -429,12 +439,12 @@ class SparseGuttmanOperator:
             if it == max_iter or s <= 0.0 or (it > 0 and history[-2] / s - 1.0 < rtol):
                 break
             if cg_tol is None:
-                replay("step", step)
+                replay("step", [start] + first)
                 continue
             # iterate until the preconditioned residual r . z of every column has dropped by cg_tol^2
             start.launch()
             rz0 = rz_sum(0)
-            replay("first", step[1:])
+            replay("first", first)
             done = cg_iters
             while done < cg_max and not np.all(rz_sum(0) <= cg_tol * cg_tol * rz0):
                 replay("more", more)

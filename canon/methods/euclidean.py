@@ -144,7 +144,8 @@ def euclidean_pairs(V, F, features, phi_normalised, *, beta: float, normalised: 
     return pairs, delta, np.r_[we, wf]
 
 
-def _component_form(V, F, topo, *, beta, normalised, seed, max_iter, rtol, solver, device, tuning, stats, t0):
+def _component_form(V, F, topo, *, beta, normalised, seed, max_iter, rtol, solver, device, tuning, stats,
+                    topology_seconds):
     t1 = time.perf_counter()
     phi = conformal_factor(V, F, topology=topo, device=device)
     t2 = time.perf_counter()
@@ -155,7 +156,7 @@ def _component_form(V, F, topo, *, beta, normalised, seed, max_iter, rtol, solve
     res = sparse_smacof(pairs, delta, w, V, max_iter=max_iter, rtol=rtol, solver=solver, device=device, tuning=tuning)
     stats.append({"n": len(V), "features": len(idx), "pairs": len(pairs), "n_iter": res.n_iter,
                   "stress": res.stress, "solver": res.solver,
-                  "seconds": {"topology": t1 - t0, "conformal_factor": t2 - t1, "features": t3 - t2,
+                  "seconds": {"topology": topology_seconds, "conformal_factor": t2 - t1, "features": t3 - t2,
                               "smacof_setup": res.timings["setup"], "iterations": res.timings["iterations"]}})
     return res.X
 
@@ -176,16 +177,17 @@ def euclidean_embedding(mesh: Mesh, *, beta: float, normalised: bool, seed: int 
         raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
     V0, F = mesh.vertices, mesh.faces
     n = len(V0)
-    used = np.bincount(F.ravel(), minlength=n) > 0
+    t0 = time.perf_counter()
+    topo = edge_topology(F, n)
+    n_comp, lab = topo.components
+    t_topo = time.perf_counter() - t0
+    used = lab >= 0  # the vertices of some face
     c = V0[used].mean(axis=0)
     r = float(np.max(np.linalg.norm(V0[used] - c, axis=1)))
     if r <= 0:
         raise ValueError("mesh has zero extent (all vertices at one point)")
     V = (V0 - c) / r
     stats = [] if stats is None else stats
-    t0 = time.perf_counter()
-    topo = edge_topology(F, n)
-    n_comp, lab = topo.components
     X = np.zeros((n, 3))
     forms = []
     for comp in range(n_comp):
@@ -198,8 +200,10 @@ def euclidean_embedding(mesh: Mesh, *, beta: float, normalised: bool, seed: int 
             remap[vid] = np.arange(len(vid))
             Vc, Fc = V[vid], remap[F[lab[F[:, 0]] == comp]]
             tc = edge_topology(Fc, len(vid))
+            t_topo = time.perf_counter() - t0
         Xc = _component_form(Vc, Fc, tc, beta=beta, normalised=normalised, seed=seed + comp, max_iter=max_iter,
-                             rtol=rtol, solver=solver, device=device, tuning=tuning, stats=stats, t0=t0)
+                             rtol=rtol, solver=solver, device=device, tuning=tuning, stats=stats,
+                             topology_seconds=t_topo)
         forms.append((vid, Xc - Xc.mean(axis=0)))
     # side by side along x, largest component first (at the origin)
     forms.sort(key=lambda t: -len(t[0]))
