@@ -273,6 +273,21 @@ def test_group_distances_and_scatter_match_numpy(device, rng, n):
         np.testing.assert_allclose(op.disparity_matrix(X), M_ref, rtol=2e-6, atol=1e-6)
 
 
+def test_host_isotonic_without_ties_matches_numpy(device, rng):
+    # continuous dissimilarities: every pair its own group (SortedPairs.starts is None), so the host
+    # path fits unweighted; it must agree with the PAVA kernel and with the numpy reference
+    n = 40
+    P = rng.random((n, 3))
+    D = np.linalg.norm(P[:, None] - P[None], axis=2)
+    X = rng.normal(size=(n, 3))
+    M_ref = _nm_reference(D, X)
+    for form, iso in _nm_forms(device):
+        op = NonmetricOperator(D, device=device, max_iter=2, form=form, isotonic=iso)
+        assert op.pairs.starts is None and op.pairs._fit_weights() is None
+        I, J = op.pairs.pair_indices()
+        np.testing.assert_allclose(op.disparities(X), M_ref[I, J], rtol=2e-6, atol=1e-6, err_msg=f"{form}/{iso}")
+
+
 @pytest.mark.parametrize("n", [ROWS + 1, BLOCK - 1, BLOCK + 1])
 def test_nonmetric_step_matches_numpy(device, rng, n):
     D = _quantised(rng, n, zeros=2)

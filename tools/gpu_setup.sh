@@ -24,6 +24,11 @@ export PYTHONPATH=$SITE
 if [ -d .whl ]; then
   python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target "$SITE" .whl/*.whl
 fi
+# optional extras too large to ride with .devwarp/b (cvxpy and its solvers, for the SDP test): carried as
+# .whl2/ with .devwarp/a and copied to /tmp/w/whl2 by that call
+if [ -d /tmp/w/whl2 ]; then
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target "$SITE" /tmp/w/whl2/*.whl
+fi
 rm -rf "$SITE/canonforms"
 python3 -m pip install -q --no-deps --no-build-isolation --upgrade --target "$SITE" "$SRC" 2>&1 | grep -v -i warning || true
 export PYTHONUNBUFFERED=1 CANONFORMS_WARP_CACHE=/tmp/warpcache

@@ -39,7 +39,7 @@ from .cache import Cache, atomic_savez, form_key, load_npz
 from .paper import PAPER_SIMPLIFICATION
 from .plugins import load_plugins
 
-__all__ = ["PROTOCOLS", "FormSpec", "form_specs", "compute_forms", "gather_forms", "run_task"]
+__all__ = ["PROTOCOLS", "FormSpec", "FormExecutor", "form_specs", "compute_forms", "gather_forms", "run_task"]
 
 PROTOCOLS = ("full", "paper")
 
@@ -131,8 +131,9 @@ def _save(cache: Cache, key: str, rec: dict) -> None:
         atomic_savez(path, seconds=rec["seconds"], status="failed", message=rec["message"])
 
 
-class _Executor:
-    """Local processes (``jobs``), a Dask client (``scheduler``) or the driver itself."""
+class FormExecutor:
+    """Where the form tasks run: local processes (``jobs``), a Dask client (``scheduler``) or the
+    driver itself.  One executor may serve several :func:`compute_forms` calls (``executor=``)."""
 
     def __init__(self, jobs: int, scheduler: str | None, device: str, log):
         self.kind, self.pool, self.client = "serial", None, None
@@ -218,11 +219,18 @@ def _version_of(version, method: str) -> str:
 
 def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jobs: int = 1,
                   scheduler: str | None = None, reuse_geodesics: bool = False, retry_failed: bool = False,
-                  progress: bool = True, log=print, desc: str = "canonical forms", plugins=()) -> dict:
+                  progress: bool = True, log=print, desc: str = "canonical forms", plugins=(),
+                  executor: FormExecutor | None = None, on_method_done=None) -> dict:
     """Compute every missing (mesh, method) form into ``cache``.  Returns counts.
 
     ``{"cached": c, "computed": n, "failed": f}``: forms found in the cache,
     forms computed now (failures included) and the failures among them.
+    The tasks are queued method by method (registry order), so the first
+    methods' forms are complete while later ones still compute;
+    ``on_method_done(method)`` is called (in the driver) as soon as every
+    form of a method is in the cache -- at once for a method with nothing
+    to compute.  ``executor`` (a :class:`FormExecutor`, kept open) replaces
+    the one made from ``jobs`` / ``scheduler`` and closed on return.
     """
     from tqdm import tqdm
 
@@ -242,21 +250,29 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jo
                     continue
             sp = specs[m]
             todo.setdefault(i, []).append((m, dict(sp.params), sp.effective_simplify(mesh.n_vertices)))
-    tasks = []
-    for i, ss in todo.items():
+    def base(i):
         mesh = meshes[i]
-        base = {"idx": i, "V": mesh.vertices, "F": mesh.faces, "name": mesh.name, "device": device,
+        return {"idx": i, "V": mesh.vertices, "F": mesh.faces, "name": mesh.name, "device": device,
                 "reuse": reuse_geodesics, "plugins": tuple(plugins)}
-        if reuse_geodesics:
-            tasks.append(dict(base, specs=ss))
-        else:
-            tasks.extend(dict(base, specs=[s]) for s in ss)
-    n_todo = sum(len(t["specs"]) for t in tasks)
+
+    if reuse_geodesics:  # one task a mesh, all its methods
+        tasks = [dict(base(i), specs=ss) for i, ss in todo.items()]
+    else:  # method-major: a method's forms complete together
+        tasks = [dict(base(i), specs=[s]) for m in methods for i, ss in todo.items() for s in ss if s[0] == m]
+    left = {m: 0 for m in methods}  # forms of each method not yet in the cache
+    for t in tasks:
+        for s in t["specs"]:
+            left[s[0]] += 1
+    n_todo = sum(left.values())
     log(f"{desc}: {cached} cached, {n_todo} to compute")
     counts = {"cached": cached, "computed": 0, "failed": 0}
+    done = on_method_done or (lambda m: None)
+    for m in methods:
+        if not left[m]:
+            done(m)
     if not tasks:
         return counts
-    ex = _Executor(jobs, scheduler, device, log)
+    ex = executor or FormExecutor(jobs, scheduler, device, log)
     bar = tqdm(total=cached + n_todo, initial=cached, desc=desc, unit="form", disable=not progress)
     try:
         for recs in ex.map_unordered(tasks):
@@ -267,9 +283,14 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jo
                     counts["failed"] += 1
                     log(f"FAILED {rec['method']} on {meshes[rec['idx']].name}: {rec['message'].rstrip()}")
             bar.update(len(recs))
+            for rec in recs:
+                left[rec["method"]] -= 1
+                if not left[rec["method"]]:
+                    done(rec["method"])
     finally:
         bar.close()
-        ex.close()
+        if executor is None:
+            ex.close()
     return counts
 
 

@@ -125,10 +125,22 @@ class SortedPairs:
         """``(I, J)``, ``(m,) int64`` each: the pairs in sorted order."""
         return (self.ij >> 16).astype(np.int64), (self.ij & 0xFFFF).astype(np.int64)
 
+    def _fit_weights(self):
+        """``(G - g_first,) float64`` pairs per fitted group (computed once), or None when every group
+        is one pair (the unweighted fit)."""
+        w = getattr(self, "_w_fit", False)
+        if w is False:
+            c = self.counts()[self.g_first:]
+            w = None if bool((c == 1).all()) else c.astype(np.float64)
+            self._w_fit = w
+        return w
+
     def normalise(self, gfit: np.ndarray) -> np.ndarray:
         """Scale per-group disparities so that ``sum over pairs of dhat^2 = n (n - 1) / 2`` (scikit-learn)."""
         g = np.asarray(gfit, np.float64)
-        ss = float(np.dot(self.counts()[self.g_first:], g[self.g_first:] ** 2))
+        gf = g[self.g_first:]
+        w = self._fit_weights()
+        ss = float(np.dot(w, gf * gf)) if w is not None else float(np.dot(gf, gf))
         out = g * np.sqrt(self.n_all_pairs / ss) if ss > 0 else g.copy()
         out[: self.g_first] = 0.0
         return out
@@ -141,10 +153,12 @@ class SortedPairs:
         """Normalised per-group isotonic fit of the group distance sums, with scipy (the host path)."""
         from scipy.optimize import isotonic_regression as _scipy_iso
 
-        c = self.counts()[self.g_first:].astype(np.float64)
-        y = np.asarray(gsum, np.float64)[self.g_first:] / c
+        w = self._fit_weights()
+        y = np.asarray(gsum)[self.g_first:].astype(np.float64)  # a copy: divided in place
+        if w is not None:
+            np.divide(y, w, out=y)
         fit = np.zeros(self.n_groups)
-        fit[self.g_first:] = _scipy_iso(y, weights=c).x
+        fit[self.g_first:] = _scipy_iso(y, weights=w).x
         return self.normalise(fit)
 
 
