@@ -23,7 +23,8 @@
 #   unfold      bench_unfold.py at 1.5k, 5k and 15k; constrained_lian: bench_constrained_lian.py at 5k and 15k
 #   fullres     all pairs, classic MDS and LS-MDS at n = 2k, 10k, 50k on a sphere and a tube (bench_fullres.py);
 #               fullres_all every method at 2k-50k
-#   bench       bench/run.py --device cuda over both built-in data sets (issue 19's GPU run)
+#   bench       bench/run.py --device cuda over both built-in data sets (issue 19's GPU run; DATASETS and
+#               BENCH_ARGS change the sets and add options)
 #
 # Environment: SITE (PYTHONPATH of the canonforms to measure, default /tmp/site), BENCH (the folder
 # of the bench scripts, default bench), TAG (suffix of the result files, default new), OUT (where
@@ -101,8 +102,8 @@ for s in "$@"; do
     fullres_all) PYTHONPATH=$SITE timeout 560 python3 "$BENCH/bench_fullres.py" --device cuda \
              --sizes 2000,5000,10000,20000,50000 --shapes sphere,tube --timeout 120 --budget 520 --out "$OUT" \
              --tag _all 2>&1 | tee "$OUT/fullres_all.log" | tail -20 ;;
-    bench) PYTHONPATH=$SITE timeout ${BENCH_S:-590} python3 "$BENCH/run.py" --device cuda --dataset synthetic,synthetic_humans \
-             --jobs ${JOBS:-8} --out "$OUT/bench_cuda" --no-progress > "$OUT/bench_cuda.log" 2>&1
+    bench) PYTHONPATH=$SITE timeout ${BENCH_S:-590} python3 "$BENCH/run.py" --device cuda --dataset ${DATASETS:-synthetic,synthetic_humans} \
+             --jobs ${JOBS:-8} --out "$OUT/bench_cuda" --no-progress ${BENCH_ARGS:-} > "$OUT/bench_cuda.log" 2>&1
            tail -30 "$OUT/bench_cuda.log" ;;
     *) echo "unknown section $s (tests tests_all rows_tests geodesics smacof cmbof compare euclidean unfold"\
             "skeleton constrained_lian spatial_pyramid fullres fullres_all bench)"; exit 2 ;;

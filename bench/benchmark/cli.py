@@ -92,6 +92,10 @@ def parse_args(argv=None):
                         " for a GPU device with --jobs > 1 (its form processes leave host cores idle), off"
                         " otherwise.  Same tables either way; with on, Table 7 times forms that share the"
                         " host with retrieval")
+    p.add_argument("--cuda-wait", default="blocking", choices=("blocking", "yield", "spin", "auto"),
+                   help="how the local worker processes of a CUDA run wait for the GPU (default blocking: a"
+                        " waiting process sleeps, so its core serves the host work of the others, such as"
+                        " CM-BOF's SIFT; auto is the driver's default, which spins)")
     p.add_argument("--scheduler", default=None,
                    help="Dask scheduler address (tcp://host:8786): the forms fan out over its workers; with"
                         " --device cuda each task takes resources={'GPU': 1}")
@@ -213,8 +217,8 @@ def main(argv=None) -> int:
         for protocol in protocols:
             units.append(_Unit(spec, ds, n_all, shared_poses, protocol, form_specs(methods, protocol)))
     totals = {"cached": 0, "computed": 0, "failed": 0}
-    ctx = dict(args=args, methods=methods, frameworks=frameworks, seeds=seeds, cache=cache, v_forms=v_forms,
-               v_ret=v_ret, log=log, totals=totals)
+    ctx = {"args": args, "methods": methods, "frameworks": frameworks, "seeds": seeds, "cache": cache,
+           "v_forms": v_forms, "v_ret": v_ret, "log": log, "totals": totals}
     entries, by_spec = [], {}
     if overlap:
         from .forms import FormExecutor
@@ -222,9 +226,10 @@ def main(argv=None) -> int:
 
         log(f"overlap: each method's retrieval starts when its forms are in ({retrieval_workers(args.jobs, args.device)}"
             f" retrieval processes beside {args.jobs} form processes)")
-        ahead = RetrievalPool(retrieval_workers(args.jobs, args.device)) if frameworks else None
+        ahead = RetrievalPool(retrieval_workers(args.jobs, args.device), args.device, args.cuda_wait) \
+            if frameworks else None
         try:
-            ex = FormExecutor(args.jobs, None, args.device, log)
+            ex = FormExecutor(args.jobs, None, args.device, log, args.cuda_wait)
             try:
                 for u in units:
                     _forms_stage(u, ctx, executor=ex, ahead=ahead)
@@ -299,7 +304,8 @@ def _forms_stage(u, ctx, executor=None, ahead=None):
     u.counts = compute_forms(u.ds.meshes, u.fspecs, cache=cache, version=v_forms, device=args.device,
                              jobs=args.jobs, scheduler=args.scheduler, reuse_geodesics=args.reuse_geodesics,
                              retry_failed=args.retry_failed, progress=args.progress, log=log,
-                             desc=f"forms {u.sub}", plugins=args.plugin, executor=executor, on_method_done=on_done)
+                             desc=f"forms {u.sub}", plugins=args.plugin, executor=executor, on_method_done=on_done,
+                             cuda_wait=args.cuda_wait)
     for k in ctx["totals"]:
         ctx["totals"][k] += u.counts[k]
     u.t_forms = time.perf_counter() - t0
@@ -307,9 +313,8 @@ def _forms_stage(u, ctx, executor=None, ahead=None):
 
 def _outputs_stage(u, ctx, cpu, dev_name, ahead=None, by_spec=None):
     """The unit's retrieval (matrices queued in ``ahead`` taken from it), figures and tables; its index entry."""
-    import warp
-
     import canonforms
+    import warp
     from canonforms.retrieval import write_cla
 
     from . import figures
@@ -329,7 +334,7 @@ def _outputs_stage(u, ctx, cpu, dev_name, ahead=None, by_spec=None):
         ds, methods, forms, info, frameworks, seeds=seeds, fw_options=args.fw_options, cache=cache,
         version=v_ret, device=args.device, progress=args.progress, log=log,
         shared_poses=u.shared_poses, psb_dir=dout / "distances", jobs=1 if args.scheduler else args.jobs,
-        ahead=ahead, tag=sub)
+        ahead=ahead, tag=sub, cuda_wait=args.cuda_wait)
     t_ret = time.perf_counter() - t0
     files = {}
     if args.figures:
@@ -340,7 +345,7 @@ def _outputs_stage(u, ctx, cpu, dev_name, ahead=None, by_spec=None):
         "models": len(ds), "models_in_set": u.n_all, "classes": len(set(ds.labels.tolist())),
         "protocol": protocol, "device": args.device, "device_name": dev_name, "cpu": cpu,
         "host": f"{platform.node()} ({os.cpu_count()} cores)", "jobs": args.jobs,
-        "scheduler": args.scheduler, "overlap": ahead is not None, "seeds": ",".join(map(str, seeds)),
+        "scheduler": args.scheduler, "overlap": ahead is not None, "cuda_wait": args.cuda_wait, "seeds": ",".join(map(str, seeds)),
         "fw_options": json.dumps(args.fw_options), "limit": args.limit,
         "python": sys.version.split()[0], "numpy": np.__version__, "warp": warp.__version__,
         "canonforms": canonforms.__version__, "code_version": (f"retrieval {v_ret}; forms (per method) "

@@ -39,7 +39,8 @@ from .cache import Cache, atomic_savez, form_key, load_npz
 from .paper import PAPER_SIMPLIFICATION
 from .plugins import load_plugins
 
-__all__ = ["PROTOCOLS", "FormSpec", "FormExecutor", "form_specs", "compute_forms", "gather_forms", "run_task"]
+__all__ = ["PROTOCOLS", "FormSpec", "FormExecutor", "compute_forms", "form_specs", "gather_forms", "process_pool",
+           "run_task", "worker_init"]
 
 PROTOCOLS = ("full", "paper")
 
@@ -131,11 +132,29 @@ def _save(cache: Cache, key: str, rec: dict) -> None:
         atomic_savez(path, seconds=rec["seconds"], status="failed", message=rec["message"])
 
 
+def worker_init(cuda_wait: str | None) -> None:
+    """A spawned worker's start: on a CUDA run, set how its CUDA context waits for the GPU
+    (:func:`canonforms.kernels.cuda_wait.set_cuda_wait`) before its first CUDA work."""
+    if cuda_wait is not None:
+        from canonforms.kernels.cuda_wait import set_cuda_wait
+
+        set_cuda_wait(cuda_wait)
+
+
+def process_pool(workers: int, device, cuda_wait: str | None):
+    """``workers`` spawned processes; on a CUDA ``device`` each sets the ``cuda_wait`` policy first."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=worker_init,
+                               initargs=(cuda_wait if _is_gpu(device) else None,))
+
+
 class FormExecutor:
     """Where the form tasks run: local processes (``jobs``), a Dask client (``scheduler``) or the
     driver itself.  One executor may serve several :func:`compute_forms` calls (``executor=``)."""
 
-    def __init__(self, jobs: int, scheduler: str | None, device: str, log):
+    def __init__(self, jobs: int, scheduler: str | None, device: str, log, cuda_wait: str | None = "blocking"):
         self.kind, self.pool, self.client = "serial", None, None
         self.resources = None
         if scheduler:
@@ -158,10 +177,7 @@ class FormExecutor:
                 f" ({len(self.client.scheduler_info().get('workers', {}))} workers"
                 + (", one GPU task a worker)" if self.resources else ")"))
         elif jobs > 1:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+            self.pool = process_pool(jobs, device, cuda_wait)
             self.kind = "processes"
 
     def map_unordered(self, tasks):
@@ -220,7 +236,8 @@ def _version_of(version, method: str) -> str:
 def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jobs: int = 1,
                   scheduler: str | None = None, reuse_geodesics: bool = False, retry_failed: bool = False,
                   progress: bool = True, log=print, desc: str = "canonical forms", plugins=(),
-                  executor: FormExecutor | None = None, on_method_done=None) -> dict:
+                  executor: FormExecutor | None = None, on_method_done=None,
+                  cuda_wait: str | None = "blocking") -> dict:
     """Compute every missing (mesh, method) form into ``cache``.  Returns counts.
 
     ``{"cached": c, "computed": n, "failed": f}``: forms found in the cache,
@@ -230,7 +247,8 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jo
     ``on_method_done(method)`` is called (in the driver) as soon as every
     form of a method is in the cache -- at once for a method with nothing
     to compute.  ``executor`` (a :class:`FormExecutor`, kept open) replaces
-    the one made from ``jobs`` / ``scheduler`` and closed on return.
+    the one made from ``jobs`` / ``scheduler`` and closed on return;
+    ``cuda_wait`` is its local processes' CUDA wait policy (:func:`worker_init`).
     """
     from tqdm import tqdm
 
@@ -272,7 +290,7 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jo
             done(m)
     if not tasks:
         return counts
-    ex = executor or FormExecutor(jobs, scheduler, device, log)
+    ex = executor or FormExecutor(jobs, scheduler, device, log, cuda_wait)
     bar = tqdm(total=cached + n_todo, initial=cached, desc=desc, unit="form", disable=not progress)
     try:
         for recs in ex.map_unordered(tasks):

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from .cache import Cache, atomic_savez, load_npz, retrieval_key
-from .forms import _is_gpu
+from .forms import _is_gpu, process_pool
 
 __all__ = ["available_frameworks", "check_options", "consecutive_runs", "distance_matrices", "RetrievalPool",
            "retrieval_workers", "run_retrieval", "SeedResults"]
@@ -207,13 +207,6 @@ def retrieval_workers(jobs: int, device) -> int:
     return min(jobs, _GPU_RETRIEVAL_PROCESSES) if _is_gpu(device) else jobs
 
 
-def _process_pool(workers: int):
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-
-
 class RetrievalPool:
     """Retrieval matrices computed ahead, in spawned processes, while the driver does other work.
 
@@ -226,10 +219,10 @@ class RetrievalPool:
     options and seed only, so the tables do not depend on when it was computed.
     """
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, device=None, cuda_wait: str | None = "blocking"):
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
-        self._pool = _process_pool(workers)
+        self._pool = process_pool(workers, device, cuda_wait)
         self._futures = {}
 
     def submit(self, tag, ds, method, forms_m, info_m, frameworks, *, seeds, fw_options, cache: Cache,
@@ -259,7 +252,7 @@ class RetrievalPool:
 
 def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, cache: Cache, version: str,
                   device, progress=True, log=print, shared_poses=False, psb_dir=None, jobs: int = 1,
-                  ahead: RetrievalPool | None = None, tag=None):
+                  ahead: RetrievalPool | None = None, tag=None, cuda_wait: str | None = "blocking"):
     """Every framework on every method.  Returns ``(results, failures)``.
 
     ``results[(fkey, method)]`` is a :class:`SeedResults`; ``failures`` lists
@@ -272,6 +265,7 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
     beside the 3DSP of another); results, log lines and files come in the
     same order, with the same values, as with ``jobs = 1``.  Jobs that
     ``ahead`` (a :class:`RetrievalPool`) holds under ``tag`` are taken from it.
+    ``cuda_wait``: the CUDA wait policy of the spawned processes (:func:`forms.worker_init`).
     """
     from tqdm import tqdm
 
@@ -304,7 +298,7 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
     # SIFT threads) overlaps a 3DSP run (mostly device work) instead of queueing behind it
     workers = retrieval_workers(jobs, device)
     if workers > 1 and len(todo) > 1:
-        pool = _process_pool(workers)
+        pool = process_pool(workers, device, cuda_wait)
         for fkey, m, ok in _interleaved(todo):
             fs, keys, kw = job(fkey, m, ok)
             futures[(fkey, m)] = _submit(pool, fkey, frameworks[fkey][1], fs, keys, seeds, kw)
