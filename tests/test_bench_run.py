@@ -130,30 +130,17 @@ def test_kill_and_resume(reference, tmp_path):
     _same_tables(reference, out)
 
 
-@pytest.mark.parametrize("overlap", ["off", "on"])
-def test_two_jobs_same_tables(reference, tmp_path, overlap):
-    """--jobs 2: forms and the retrieval matrices in two spawned processes, the same tables; with
-    --overlap on each method's matrices are computed while later methods' forms still run."""
+def test_two_jobs_same_tables(reference, tmp_path):
+    """--jobs 2: forms and the retrieval matrices in two spawned processes, the same tables."""
     out = tmp_path / "jobs2"
     args = list(BASE)
     args[args.index("--jobs") + 1] = "2"
-    assert main(args + METHODS + ["--out", str(out), "--overlap", overlap]) == 0
+    assert main(args + METHODS + ["--out", str(out)]) == 0
     _same_tables(reference, out)
     log = (out / "log.txt").read_text()
     assert log.count("for seed(s) [0, 1]") == 4  # every matrix computed (by the workers), none cached
-    assert ("overlap: each method's retrieval starts when its forms are in" in log) == (overlap == "on")
     meta = json.loads((out / "synthetic_full" / "results.json").read_text())["meta"]
-    assert meta["overlap"] is (overlap == "on")
-
-
-def test_overlap_refused_where_it_cannot_run(tmp_path):
-    for extra, why in ((["--jobs", "1"], "needs --jobs >= 2"), (["--jobs", "2", "--scheduler", "tcp://x:1"],
-                                                                  "does not combine with --scheduler")):
-        args = list(BASE)
-        del args[args.index("--jobs"):args.index("--jobs") + 2]
-        with pytest.raises(SystemExit, match=why):
-            main(args + METHODS + ["--out", str(tmp_path / "o"), "--overlap", "on"] + extra)
-    assert not (tmp_path / "o").exists()  # refused before anything is written
+    assert meta["cuda_wait"] == "auto"  # recorded; it acts only on CUDA runs (tests/test_cuda_wait.py)
 
 
 def test_dask_local_cluster_same_tables(reference, tmp_path):

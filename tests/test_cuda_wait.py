@@ -22,7 +22,7 @@ def test_policy_set_in_a_fresh_process_and_kept_by_warp():
         "print(ok, cuda_wait())\n"
         "if ok:\n"
         "    import numpy as np\n"
-        "    from canonforms.kernels import warp\n"
+        "    from canonforms.kernels.device import warp\n"
         "    wp = warp()\n"
         "    a = wp.array(np.arange(4, dtype=np.float32), device='cuda:0')\n"
         "    print(float(a.numpy().sum()), cuda_wait())\n"

@@ -85,17 +85,10 @@ def parse_args(argv=None):
                         " ± sd over them, the CSV/JSON every seed's figures")
     p.add_argument("--out", default=str(ROOT / "out" / "bench"), help="output folder (default out/bench)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="local worker processes for the forms and the retrieval matrices")
-    p.add_argument("--overlap", default="auto", choices=("auto", "on", "off"),
-                   help="on: the forms of every data set first, each method's retrieval matrices computed in"
-                        " --jobs processes (two on a GPU) as soon as its forms are in, beside the forms still"
-                        " computing; off: each data set's forms, then its retrieval.  auto (default): on"
-                        " for a GPU device with --jobs > 1 (its form processes leave host cores idle), off"
-                        " otherwise.  Same tables either way; with on, Table 7 times forms that share the"
-                        " host with retrieval")
-    p.add_argument("--cuda-wait", default="blocking", choices=("blocking", "yield", "spin", "auto"),
-                   help="how the local worker processes of a CUDA run wait for the GPU (default blocking: a"
-                        " waiting process sleeps, so its core serves the host work of the others, such as"
-                        " CM-BOF's SIFT; auto is the driver's default, which spins)")
+    p.add_argument("--cuda-wait", default="auto", choices=("auto", "blocking", "yield", "spin"),
+                   help="how the local worker processes of a CUDA run wait for the GPU"
+                        " (canonforms.kernels.cuda_wait): auto (default) is the driver's choice, which spins"
+                        " on a core; blocking sleeps, leaving the core to other host work")
     p.add_argument("--scheduler", default=None,
                    help="Dask scheduler address (tcp://host:8786): the forms fan out over its workers; with"
                         " --device cuda each task takes resources={'GPU': 1}")
@@ -158,6 +151,7 @@ def main(argv=None) -> int:
     load_plugins(args.plugin)
     from canonforms.canon import METHODS
     from canonforms.kernels import resolve_device
+    from canonforms.retrieval import write_cla
 
     resolve_device(args.device)  # fail now, clearly, if the device is missing
     seeds = _seeds(args.seeds)
@@ -178,12 +172,12 @@ def main(argv=None) -> int:
         frameworks = {f: fw_all[f] for f in want}
     args.fw_options = _with_defaults(args.fw_options)
     check_options(frameworks, args.fw_options)
-    overlap = _overlap(args)
     specs_ds = parse_specs(args.dataset, variant=args.variant, layout=args.layout)
     protocols = list(PROTOCOLS) if args.protocol == "both" else [args.protocol]
     size = None
     if args.size:
         size = json.loads(args.size) if args.size.lstrip().startswith("{") else args.size
+    labels_of = {m: METHODS[m].label for m in methods}
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -202,8 +196,14 @@ def main(argv=None) -> int:
     v_forms = form_versions(methods)  # a method's forms are recomputed only when its own sources change
     v_ret = source_hash(("retrieval", "kernels"))
     cpu, dev_name = _host_info(args.device)
+    from . import figures
+    import warp
+
+    import canonforms
+
     t_run = time.perf_counter()
-    units = []  # one (data set, protocol): the forms stage, then its retrieval, figures and tables
+    entries, extra = [], []
+    totals = {"cached": 0, "computed": 0, "failed": 0}
     for spec in specs_ds:
         ds = load(spec, size=size, n_vertices=args.n_vertices, progress=args.progress)
         n_all = len(ds)
@@ -214,40 +214,60 @@ def main(argv=None) -> int:
         for path, why in ds.failures:
             log(f"  not loaded: {path}: {why}")
         shared_poses = ds.poses is not None and bool(ds.info.get("shared_poses") or ds.info.get("layout") == "faust")
+        by_protocol = {}
         for protocol in protocols:
-            units.append(_Unit(spec, ds, n_all, shared_poses, protocol, form_specs(methods, protocol)))
-    totals = {"cached": 0, "computed": 0, "failed": 0}
-    ctx = {"args": args, "methods": methods, "frameworks": frameworks, "seeds": seeds, "cache": cache,
-           "v_forms": v_forms, "v_ret": v_ret, "log": log, "totals": totals}
-    entries, by_spec = [], {}
-    if overlap:
-        from .forms import FormExecutor
-        from .frameworks import RetrievalPool, retrieval_workers
-
-        log(f"overlap: each method's retrieval starts when its forms are in ({retrieval_workers(args.jobs, args.device)}"
-            f" retrieval processes beside {args.jobs} form processes)")
-        ahead = RetrievalPool(retrieval_workers(args.jobs, args.device), args.device, args.cuda_wait) \
-            if frameworks else None
-        try:
-            ex = FormExecutor(args.jobs, None, args.device, log, args.cuda_wait)
-            try:
-                for u in units:
-                    _forms_stage(u, ctx, executor=ex, ahead=ahead)
-            finally:
-                ex.close()
-            for u in units:
-                entries.append(_outputs_stage(u, ctx, cpu, dev_name, ahead=ahead, by_spec=by_spec))
-        finally:
-            if ahead is not None:
-                ahead.close()
-    else:
-        for u in units:
-            _forms_stage(u, ctx)
-            entries.append(_outputs_stage(u, ctx, cpu, dev_name, by_spec=by_spec))
-    extra = []
-    for label, by_protocol in by_spec.items():
+            t0 = time.perf_counter()
+            sub = f"{spec.label}_{protocol}"
+            dout = out / sub
+            dout.mkdir(parents=True, exist_ok=True)
+            write_cla(dout / f"{ds.name}.cla", [m.name for m in ds.meshes], list(ds.labels))
+            fspecs = form_specs(methods, protocol)
+            counts = compute_forms(ds.meshes, fspecs, cache=cache, version=v_forms, device=args.device,
+                                   jobs=args.jobs, scheduler=args.scheduler, reuse_geodesics=args.reuse_geodesics,
+                                   retry_failed=args.retry_failed, progress=args.progress, log=log,
+                                   desc=f"forms {sub}", plugins=args.plugin, cuda_wait=args.cuda_wait)
+            for k in totals:
+                totals[k] += counts[k]
+            t_forms = time.perf_counter() - t0
+            forms, info = gather_forms(ds.meshes, fspecs, cache=cache, version=v_forms)
+            t1 = time.perf_counter()
+            results, fw_failures = run_retrieval(
+                ds, methods, forms, info, frameworks, seeds=seeds, fw_options=args.fw_options, cache=cache,
+                version=v_ret, device=args.device, progress=args.progress, log=log,
+                shared_poses=shared_poses, psb_dir=dout / "distances", jobs=1 if args.scheduler else args.jobs,
+                cuda_wait=args.cuda_wait)
+            t_ret = time.perf_counter() - t1
+            files = {}
+            if args.figures:
+                files.update(_write_figures(figures, dout, ds, methods, forms, info, results, frameworks,
+                                            labels_of, seeds, args, log, sub))
+            meta = {
+                "date": _dt.datetime.now().isoformat(timespec="seconds"), "dataset": ds.name,
+                "models": len(ds), "models_in_set": n_all, "classes": len(set(ds.labels.tolist())),
+                "protocol": protocol, "device": args.device, "device_name": dev_name, "cpu": cpu,
+                "host": f"{platform.node()} ({os.cpu_count()} cores)", "jobs": args.jobs,
+                "scheduler": args.scheduler, "cuda_wait": args.cuda_wait, "seeds": ",".join(map(str, seeds)),
+                "fw_options": json.dumps(args.fw_options), "limit": args.limit,
+                "python": sys.version.split()[0], "numpy": np.__version__, "warp": warp.__version__,
+                "canonforms": canonforms.__version__, "code_version": (f"retrieval {v_ret}; forms (per method) "
+                                                                 + ", ".join(f"{m} {h}" for m, h in v_forms.items())),
+                "reuse_geodesics": args.reuse_geodesics, "plugins": ",".join(args.plugin) or None,
+                "forms": f"{counts['cached']} cached, {counts['computed']} computed ({counts['failed']} failed)",
+                "forms_seconds": round(t_forms, 1), "retrieval_seconds": round(t_ret, 1),
+            }
+            files = {**write_tables(dout, ds, methods, info, results, frameworks, fw_failures, ds.failures,
+                                    seeds, meta, shared_poses), **files}
+            files[f"PSB class file ({ds.name}.cla)"] = f"{ds.name}.cla"
+            n_ff = sum(1 for m in methods for x in info[m] if x["status"] == "failed")
+            summary = (f"{len(ds)} models, {len(methods)} methods x {len(frameworks)} framework(s),"
+                       f" {len(seeds)} seed(s); {n_ff} form failure(s), {len(fw_failures)} framework"
+                       f" failure(s); forms {t_forms:.0f} s, retrieval {t_ret:.0f} s."
+                       " PSB matrices (first seed) in `distances/`.")
+            entries.append((spec.label, protocol, sub, files, summary))
+            by_protocol[protocol] = {"results": results, "timing": timing_rows(methods, info)}
+            log(f"{sub}: wrote {dout} ({time.perf_counter() - t0:.0f} s)")
         if len(by_protocol) > 1:
-            extra += side_by_side(label, by_protocol, methods, frameworks)
+            extra += side_by_side(spec.label, by_protocol, methods, frameworks)
     wall = time.perf_counter() - t_run
     meta = {"date": _dt.datetime.now().isoformat(timespec="seconds"), "device": dev_name, "cpu": cpu,
             "data sets": ", ".join(s.label for s in specs_ds), "protocols": ", ".join(protocols),
@@ -260,113 +280,6 @@ def main(argv=None) -> int:
         f" {totals['failed']} failed")
     logf.close()
     return 0  # failures are recorded in the tables and the log, never fatal
-
-
-
-class _Unit:
-    """One (data set, protocol) of the run and its stage times."""
-
-    def __init__(self, spec, ds, n_all, shared_poses, protocol, fspecs):
-        self.spec, self.ds, self.n_all, self.shared_poses = spec, ds, n_all, shared_poses
-        self.protocol, self.fspecs = protocol, fspecs
-        self.sub = f"{spec.label}_{protocol}"
-        self.counts, self.t_forms = None, 0.0
-
-
-def _overlap(args) -> bool:
-    """Whether --overlap applies to this run (see its help)."""
-    if args.overlap == "on":
-        if args.scheduler:
-            raise SystemExit("--overlap on runs the retrieval in local processes beside the forms: it does not"
-                             " combine with --scheduler (the forms on a Dask cluster); use --overlap off")
-        if args.jobs < 2:
-            raise SystemExit("--overlap on needs --jobs >= 2 (the retrieval processes run beside the form processes)")
-        return True
-    from .forms import _is_gpu
-
-    return args.overlap == "auto" and args.jobs > 1 and not args.scheduler and _is_gpu(args.device)
-
-
-def _forms_stage(u, ctx, executor=None, ahead=None):
-    """Compute the unit's missing forms; with ``ahead`` (a RetrievalPool), queue each method's
-    retrieval matrices as soon as its forms are in."""
-    args, log, cache, v_forms = ctx["args"], ctx["log"], ctx["cache"], ctx["v_forms"]
-    t0 = time.perf_counter()
-    on_done = None
-    if ahead is not None:
-        def on_done(m):
-            try:
-                forms, info = gather_forms(u.ds.meshes, {m: u.fspecs[m]}, cache=cache, version=v_forms)
-                ahead.submit(u.sub, u.ds, m, forms[m], info[m], ctx["frameworks"], seeds=ctx["seeds"],
-                             fw_options=args.fw_options, cache=cache, version=ctx["v_ret"], device=args.device)
-            except Exception as exc:  # the retrieval stage computes what could not be queued
-                log(f"could not queue the retrieval of {m} on {u.sub} ahead: {type(exc).__name__}: {exc}")
-    u.counts = compute_forms(u.ds.meshes, u.fspecs, cache=cache, version=v_forms, device=args.device,
-                             jobs=args.jobs, scheduler=args.scheduler, reuse_geodesics=args.reuse_geodesics,
-                             retry_failed=args.retry_failed, progress=args.progress, log=log,
-                             desc=f"forms {u.sub}", plugins=args.plugin, executor=executor, on_method_done=on_done,
-                             cuda_wait=args.cuda_wait)
-    for k in ctx["totals"]:
-        ctx["totals"][k] += u.counts[k]
-    u.t_forms = time.perf_counter() - t0
-
-
-def _outputs_stage(u, ctx, cpu, dev_name, ahead=None, by_spec=None):
-    """The unit's retrieval (matrices queued in ``ahead`` taken from it), figures and tables; its index entry."""
-    import canonforms
-    import warp
-    from canonforms.retrieval import write_cla
-
-    from . import figures
-
-    args, log, cache, methods, frameworks = ctx["args"], ctx["log"], ctx["cache"], ctx["methods"], ctx["frameworks"]
-    seeds, v_forms, v_ret = ctx["seeds"], ctx["v_forms"], ctx["v_ret"]
-    ds, sub, protocol, counts, t_forms = u.ds, u.sub, u.protocol, u.counts, u.t_forms
-    from canonforms.canon import METHODS
-
-    labels_of = {m: METHODS[m].label for m in methods}
-    t0 = time.perf_counter()
-    dout = Path(args.out) / sub
-    dout.mkdir(parents=True, exist_ok=True)
-    write_cla(dout / f"{ds.name}.cla", [m.name for m in ds.meshes], list(ds.labels))
-    forms, info = gather_forms(ds.meshes, u.fspecs, cache=cache, version=v_forms)
-    results, fw_failures = run_retrieval(
-        ds, methods, forms, info, frameworks, seeds=seeds, fw_options=args.fw_options, cache=cache,
-        version=v_ret, device=args.device, progress=args.progress, log=log,
-        shared_poses=u.shared_poses, psb_dir=dout / "distances", jobs=1 if args.scheduler else args.jobs,
-        ahead=ahead, tag=sub, cuda_wait=args.cuda_wait)
-    t_ret = time.perf_counter() - t0
-    files = {}
-    if args.figures:
-        files.update(_write_figures(figures, dout, ds, methods, forms, info, results, frameworks,
-                                    labels_of, seeds, args, log, sub))
-    meta = {
-        "date": _dt.datetime.now().isoformat(timespec="seconds"), "dataset": ds.name,
-        "models": len(ds), "models_in_set": u.n_all, "classes": len(set(ds.labels.tolist())),
-        "protocol": protocol, "device": args.device, "device_name": dev_name, "cpu": cpu,
-        "host": f"{platform.node()} ({os.cpu_count()} cores)", "jobs": args.jobs,
-        "scheduler": args.scheduler, "overlap": ahead is not None, "cuda_wait": args.cuda_wait, "seeds": ",".join(map(str, seeds)),
-        "fw_options": json.dumps(args.fw_options), "limit": args.limit,
-        "python": sys.version.split()[0], "numpy": np.__version__, "warp": warp.__version__,
-        "canonforms": canonforms.__version__, "code_version": (f"retrieval {v_ret}; forms (per method) "
-                                                         + ", ".join(f"{m} {h}" for m, h in v_forms.items())),
-        "reuse_geodesics": args.reuse_geodesics, "plugins": ",".join(args.plugin) or None,
-        "forms": f"{counts['cached']} cached, {counts['computed']} computed ({counts['failed']} failed)",
-        "forms_seconds": round(t_forms, 1), "retrieval_seconds": round(t_ret, 1),
-    }
-    files = {**write_tables(dout, ds, methods, info, results, frameworks, fw_failures, ds.failures,
-                            seeds, meta, u.shared_poses), **files}
-    files[f"PSB class file ({ds.name}.cla)"] = f"{ds.name}.cla"
-    n_ff = sum(1 for m in methods for x in info[m] if x["status"] == "failed")
-    when = " (retrieval: the wait after the forms of every set, the matrices computed beside them)" if ahead else ""
-    summary = (f"{len(ds)} models, {len(methods)} methods x {len(frameworks)} framework(s),"
-               f" {len(seeds)} seed(s); {n_ff} form failure(s), {len(fw_failures)} framework"
-               f" failure(s); forms {t_forms:.0f} s, retrieval {t_ret:.0f} s{when}."
-               " PSB matrices (first seed) in `distances/`.")
-    if by_spec is not None:
-        by_spec.setdefault(u.spec.label, {})[protocol] = {"results": results, "timing": timing_rows(methods, info)}
-    log(f"{sub}: wrote {dout} (forms {t_forms:.0f} s, then {time.perf_counter() - t0:.0f} s)")
-    return (u.spec.label, protocol, sub, files, summary)
 
 
 def _write_figures(figures, dout, ds, methods, forms, info, results, frameworks, labels_of, seeds, args, log, sub):

@@ -39,8 +39,8 @@ from .cache import Cache, atomic_savez, form_key, load_npz
 from .paper import PAPER_SIMPLIFICATION
 from .plugins import load_plugins
 
-__all__ = ["PROTOCOLS", "FormSpec", "FormExecutor", "compute_forms", "form_specs", "gather_forms", "process_pool",
-           "run_task", "worker_init"]
+__all__ = ["PROTOCOLS", "FormSpec", "compute_forms", "form_specs", "gather_forms", "process_pool", "run_task",
+           "worker_init"]
 
 PROTOCOLS = ("full", "paper")
 
@@ -142,7 +142,7 @@ def worker_init(cuda_wait: str | None) -> None:
 
 
 def process_pool(workers: int, device, cuda_wait: str | None):
-    """``workers`` spawned processes; on a CUDA ``device`` each sets the ``cuda_wait`` policy first."""
+    """``workers`` spawned processes; on a CUDA ``device`` each first sets the ``cuda_wait`` policy."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -150,11 +150,10 @@ def process_pool(workers: int, device, cuda_wait: str | None):
                                initargs=(cuda_wait if _is_gpu(device) else None,))
 
 
-class FormExecutor:
-    """Where the form tasks run: local processes (``jobs``), a Dask client (``scheduler``) or the
-    driver itself.  One executor may serve several :func:`compute_forms` calls (``executor=``)."""
+class _Executor:
+    """Local processes (``jobs``), a Dask client (``scheduler``) or the driver itself."""
 
-    def __init__(self, jobs: int, scheduler: str | None, device: str, log, cuda_wait: str | None = "blocking"):
+    def __init__(self, jobs: int, scheduler: str | None, device: str, log, cuda_wait: str | None = "auto"):
         self.kind, self.pool, self.client = "serial", None, None
         self.resources = None
         if scheduler:
@@ -236,19 +235,12 @@ def _version_of(version, method: str) -> str:
 def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jobs: int = 1,
                   scheduler: str | None = None, reuse_geodesics: bool = False, retry_failed: bool = False,
                   progress: bool = True, log=print, desc: str = "canonical forms", plugins=(),
-                  executor: FormExecutor | None = None, on_method_done=None,
-                  cuda_wait: str | None = "blocking") -> dict:
+                  cuda_wait: str | None = "auto") -> dict:
     """Compute every missing (mesh, method) form into ``cache``.  Returns counts.
 
     ``{"cached": c, "computed": n, "failed": f}``: forms found in the cache,
     forms computed now (failures included) and the failures among them.
-    The tasks are queued method by method (registry order), so the first
-    methods' forms are complete while later ones still compute;
-    ``on_method_done(method)`` is called (in the driver) as soon as every
-    form of a method is in the cache -- at once for a method with nothing
-    to compute.  ``executor`` (a :class:`FormExecutor`, kept open) replaces
-    the one made from ``jobs`` / ``scheduler`` and closed on return;
-    ``cuda_wait`` is its local processes' CUDA wait policy (:func:`worker_init`).
+    ``cuda_wait``: the CUDA wait policy of the local worker processes (:func:`worker_init`).
     """
     from tqdm import tqdm
 
@@ -268,29 +260,21 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jo
                     continue
             sp = specs[m]
             todo.setdefault(i, []).append((m, dict(sp.params), sp.effective_simplify(mesh.n_vertices)))
-    def base(i):
+    tasks = []
+    for i, ss in todo.items():
         mesh = meshes[i]
-        return {"idx": i, "V": mesh.vertices, "F": mesh.faces, "name": mesh.name, "device": device,
+        base = {"idx": i, "V": mesh.vertices, "F": mesh.faces, "name": mesh.name, "device": device,
                 "reuse": reuse_geodesics, "plugins": tuple(plugins)}
-
-    if reuse_geodesics:  # one task a mesh, all its methods
-        tasks = [dict(base(i), specs=ss) for i, ss in todo.items()]
-    else:  # method-major: a method's forms complete together
-        tasks = [dict(base(i), specs=[s]) for m in methods for i, ss in todo.items() for s in ss if s[0] == m]
-    left = {m: 0 for m in methods}  # forms of each method not yet in the cache
-    for t in tasks:
-        for s in t["specs"]:
-            left[s[0]] += 1
-    n_todo = sum(left.values())
+        if reuse_geodesics:
+            tasks.append(dict(base, specs=ss))
+        else:
+            tasks.extend(dict(base, specs=[s]) for s in ss)
+    n_todo = sum(len(t["specs"]) for t in tasks)
     log(f"{desc}: {cached} cached, {n_todo} to compute")
     counts = {"cached": cached, "computed": 0, "failed": 0}
-    done = on_method_done or (lambda m: None)
-    for m in methods:
-        if not left[m]:
-            done(m)
     if not tasks:
         return counts
-    ex = executor or FormExecutor(jobs, scheduler, device, log, cuda_wait)
+    ex = _Executor(jobs, scheduler, device, log, cuda_wait)
     bar = tqdm(total=cached + n_todo, initial=cached, desc=desc, unit="form", disable=not progress)
     try:
         for recs in ex.map_unordered(tasks):
@@ -301,14 +285,9 @@ def compute_forms(meshes, specs: dict, *, cache: Cache, version, device: str, jo
                     counts["failed"] += 1
                     log(f"FAILED {rec['method']} on {meshes[rec['idx']].name}: {rec['message'].rstrip()}")
             bar.update(len(recs))
-            for rec in recs:
-                left[rec["method"]] -= 1
-                if not left[rec["method"]]:
-                    done(rec["method"])
     finally:
         bar.close()
-        if executor is None:
-            ex.close()
+        ex.close()
     return counts
 
 

@@ -23,8 +23,7 @@ import numpy as np
 from .cache import Cache, atomic_savez, load_npz, retrieval_key
 from .forms import _is_gpu, process_pool
 
-__all__ = ["available_frameworks", "check_options", "consecutive_runs", "distance_matrices", "RetrievalPool",
-           "retrieval_workers", "run_retrieval", "SeedResults"]
+__all__ = ["available_frameworks", "check_options", "consecutive_runs", "distance_matrices", "SeedResults"]
 
 METRICS = ("nn", "ft", "st", "e", "dcg")
 
@@ -176,83 +175,9 @@ def _interleaved(plan):
     return out
 
 
-def _ranked(ds, forms_m):
-    """``(ok, n_fail, reason)``: the indices of the forms that exist and, when they cannot be ranked, why."""
-    labels_all = np.asarray(ds.labels)
-    ok = [i for i, f in enumerate(forms_m) if f is not None]
-    n_fail = len(ds.meshes) - len(ok)
-    n_cls = len(set(labels_all[ok].tolist()))
-    reason = None if len(ok) >= 2 and n_cls >= 2 else f"only {len(ok)} form(s) in {n_cls} class(es): nothing to rank"
-    return ok, n_fail, reason
-
-
-def _job(fkey, forms_m, info_m, ok, *, fw_options, cache, version, device):
-    """The forms one (framework, method) ranks, their cache keys, and distance_matrices' keywords."""
-    kw = {"options": fw_options.get(fkey, {}), "cache": cache, "version": version, "device": device}
-    return [forms_m[i] for i in ok], [info_m[i]["key"] for i in ok], kw
-
-
-def _all_cached(fkey, keys, *, seeds, fw_options, cache, version) -> bool:
-    return all(p.is_file() for p in _seed_paths(fkey, fw_options.get(fkey, {}), seeds, keys, version, cache).values())
-
-
-def _submit(pool, fkey, cls, fs, keys, seeds, kw):
-    arrays = [(f.vertices, f.faces, f.name) for f in fs]
-    return pool.submit(_matrices_task, fkey, cls, arrays, keys, seeds, **kw)
-
-
-def retrieval_workers(jobs: int, device) -> int:
-    """Processes computing retrieval matrices: ``jobs`` on a host device, at most
-    :data:`_GPU_RETRIEVAL_PROCESSES` on a GPU (see :func:`run_retrieval`)."""
-    return min(jobs, _GPU_RETRIEVAL_PROCESSES) if _is_gpu(device) else jobs
-
-
-class RetrievalPool:
-    """Retrieval matrices computed ahead, in spawned processes, while the driver does other work.
-
-    The benchmark's ``--overlap`` mode: as soon as every form of a method is
-    cached, :meth:`submit` queues that method's (framework, method) jobs that
-    are not cached -- the same jobs, with the same forms and keys, that
-    :func:`run_retrieval` would run -- under a ``tag`` naming the (data set,
-    protocol); :func:`run_retrieval` given this pool and tag takes their
-    futures instead of computing the matrices.  A matrix depends on its forms,
-    options and seed only, so the tables do not depend on when it was computed.
-    """
-
-    def __init__(self, workers: int, device=None, cuda_wait: str | None = "blocking"):
-        if workers < 1:
-            raise ValueError(f"workers must be >= 1, got {workers}")
-        self._pool = process_pool(workers, device, cuda_wait)
-        self._futures = {}
-
-    def submit(self, tag, ds, method, forms_m, info_m, frameworks, *, seeds, fw_options, cache: Cache,
-               version: str, device) -> int:
-        """Queue ``method``'s uncached matrices, one job a framework.  Returns how many were queued."""
-        ok, _, reason = _ranked(ds, forms_m)
-        if reason is not None:
-            return 0  # run_retrieval records it
-        n = 0
-        for fkey, (_, cls) in frameworks.items():
-            fs, keys, kw = _job(fkey, forms_m, info_m, ok, fw_options=fw_options, cache=cache, version=version,
-                                device=device)
-            if (tag, fkey, method) in self._futures or _all_cached(fkey, keys, seeds=seeds, fw_options=fw_options,
-                                                                   cache=cache, version=version):
-                continue
-            self._futures[(tag, fkey, method)] = _submit(self._pool, fkey, cls, fs, keys, seeds, kw)
-            n += 1
-        return n
-
-    def take(self, tag, fkey, method):
-        """The future of a queued job (removed from the pool's list), or None."""
-        return self._futures.pop((tag, fkey, method), None)
-
-    def close(self):
-        self._pool.shutdown(cancel_futures=True)
-
-
 def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, cache: Cache, version: str,
                   device, progress=True, log=print, shared_poses=False, psb_dir=None, jobs: int = 1,
-                  ahead: RetrievalPool | None = None, tag=None, cuda_wait: str | None = "blocking"):
+                  cuda_wait: str | None = "auto"):
     """Every framework on every method.  Returns ``(results, failures)``.
 
     ``results[(fkey, method)]`` is a :class:`SeedResults`; ``failures`` lists
@@ -263,9 +188,8 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
     computed in that many spawned processes on a host device, in two on a GPU
     (the frameworks alternated, so the host-bound CM-BOF of one method runs
     beside the 3DSP of another); results, log lines and files come in the
-    same order, with the same values, as with ``jobs = 1``.  Jobs that
-    ``ahead`` (a :class:`RetrievalPool`) holds under ``tag`` are taken from it.
-    ``cuda_wait``: the CUDA wait policy of the spawned processes (:func:`forms.worker_init`).
+    same order, with the same values, as with ``jobs = 1``.  ``cuda_wait``:
+    the CUDA wait policy of those processes (:func:`forms.worker_init`).
     """
     from tqdm import tqdm
 
@@ -273,38 +197,41 @@ def run_retrieval(ds, methods, forms, info, frameworks, *, seeds, fw_options, ca
 
     results, failures = {}, []
     labels_all = np.asarray(ds.labels)
-    plan = []  # (fkey, method, future from `ahead` or None, indices of the forms that exist), in the tables' order
+    plan = []  # (fkey, method, indices of the forms that exist), in the tables' order
     for fkey in frameworks:
         for m in methods:
             flabel = frameworks[fkey][0]
-            ok, n_fail, reason = _ranked(ds, forms[m])
+            ok = [i for i, f in enumerate(forms[m]) if f is not None]
+            n_fail = len(ds.meshes) - len(ok)
             if n_fail:
                 log(f"{flabel}/{m}: {n_fail} form(s) missing; ranking the {len(ok)} that exist")
-            if reason is not None:
-                failures.append((flabel, m, reason))
+            if len(ok) < 2 or len(set(labels_all[ok].tolist())) < 2:
+                failures.append((flabel, m, f"only {len(ok)} form(s) in {len(set(labels_all[ok].tolist()))}"
+                                 " class(es): nothing to rank"))
                 continue
-            plan.append((fkey, m, ahead.take(tag, fkey, m) if ahead is not None else None, ok))
-    opts = {"fw_options": fw_options, "cache": cache, "version": version, "device": device}
+            plan.append((fkey, m, ok))
 
     def job(fkey, m, ok):
-        return _job(fkey, forms[m], info[m], ok, **opts)
+        """The forms one (framework, method) ranks, their cache keys, and distance_matrices' keywords."""
+        kw = {"options": fw_options.get(fkey, {}), "cache": cache, "version": version, "device": device}
+        return [forms[m][i] for i in ok], [info[m][i]["key"] for i in ok], kw
 
-    pool = None
-    futures = {(fkey, m): fut for fkey, m, fut, _ in plan if fut is not None}
-    todo = [(fkey, m, ok) for fkey, m, fut, ok in plan
-            if fut is None and not _all_cached(fkey, job(fkey, m, ok)[1], seeds=seeds, fw_options=fw_options,
-                                               cache=cache, version=version)]
+    pool, futures = None, {}
+    todo = [(fkey, m, ok) for fkey, m, ok in plan
+            if not all(p.is_file() for p in _seed_paths(fkey, fw_options.get(fkey, {}), seeds, job(fkey, m, ok)[1],
+                                                       version, cache).values())]
     # on a GPU at most two processes: the frameworks alternate, so a CM-BOF run (bounded by the host's
     # SIFT threads) overlaps a 3DSP run (mostly device work) instead of queueing behind it
-    workers = retrieval_workers(jobs, device)
+    workers = min(jobs, _GPU_RETRIEVAL_PROCESSES) if _is_gpu(device) else jobs
     if workers > 1 and len(todo) > 1:
         pool = process_pool(workers, device, cuda_wait)
         for fkey, m, ok in _interleaved(todo):
             fs, keys, kw = job(fkey, m, ok)
-            futures[(fkey, m)] = _submit(pool, fkey, frameworks[fkey][1], fs, keys, seeds, kw)
+            arrays = [(f.vertices, f.faces, f.name) for f in fs]
+            futures[(fkey, m)] = pool.submit(_matrices_task, fkey, frameworks[fkey][1], arrays, keys, seeds, **kw)
     bar = tqdm(plan, desc=f"retrieval {ds.name}", unit="run", disable=not progress)
     try:
-        for fkey, m, _, ok in bar:
+        for fkey, m, ok in bar:
             flabel = frameworks[fkey][0]
             n_fail = len(ds.meshes) - len(ok)
             try:
