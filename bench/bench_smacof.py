@@ -13,7 +13,7 @@ Ours is timed with the matrix already on the device (the upload is reported
 separately); non-metric timings exclude the one-off pair sort (reported as
 ``ours_nonmetric_setup_s``) and are ``(run(it) - run(0)) / it``, so each timed
 update includes one isotonic regression.  On a GPU every non-metric variant
-(``form`` pairs/matrix x ``isotonic`` device/host) is timed, with
+(``form`` pairs/matrix x ``isotonic`` device/host/parallel, parallel on Warp only) is timed, with
 ``--nm-iters`` updates (each variant must reach the default's Stress-1).
 Correctness is checked first: our Stress-1 after the same number of updates
 must match the peer's (scikit-learn if importable, else the numpy loop).
@@ -203,7 +203,7 @@ def main():
             if args.nm_variants == "all":
                 # time every (form, isotonic) choice so that the defaults can be set from measurements
                 variants += [(f, i) for f in (("pairs", "matrix") if dev.is_warp else ("matrix",))
-                             for i in ("device", "host")]
+                             for i in (("device", "host", "parallel") if dev.is_warp else ("device", "host"))]
         t0 = time.perf_counter()
         pairs = SortedPairs(np.ascontiguousarray(D, dtype=np.float32))
         row["ours_nonmetric_sort_s"] = time.perf_counter() - t0

@@ -246,10 +246,11 @@ def _nm_reference(D, X):
 
 
 def _nm_forms(device):
-    # the pair-order Guttman (Warp) and the scatter + dense Guttman (everywhere), device and host PAVA
+    # the pair-order Guttman (Warp) and the scatter + dense Guttman (everywhere), device and host PAVA,
+    # and on Warp devices the parallel PAVA (kernels/smacof/pava_parallel.py)
     forms = [("matrix", "device"), ("matrix", "host")]
     if not device.startswith("opencl"):
-        forms += [("pairs", "device"), ("pairs", "host")]
+        forms += [("pairs", "device"), ("pairs", "host"), ("pairs", "parallel"), ("matrix", "parallel")]
     return forms
 
 
@@ -347,6 +348,9 @@ def test_nonmetric_bad_input(rng):
         NonmetricOperator(D, device=HOST, form="dense")
     with pytest.raises(ValueError, match="isotonic"):
         NonmetricOperator(D, device=HOST, isotonic="gpu")
+    if HAS_OPENCL:
+        with pytest.raises(ValueError, match="parallel"):
+            NonmetricOperator(D, device="opencl", form="matrix", isotonic="parallel")
     with pytest.raises(ValueError, match="non-negative"):
         NonmetricOperator(-D, device=HOST)
     if HAS_OPENCL:

@@ -18,6 +18,7 @@
 #               (OLD_SITE / OLD_BENCH: the other tree's installed site and bench/ folder)
 #   rows_tests  the tests of the later rows, 3D spatial pyramids and their kernels on CUDA alone
 #   euclidean   bench_euclidean.py --device cuda --repeats 5 (all sizes and solvers, the conformal-factor peer)
+#   nonmetric   bench_smacof.py at 2k and 5k, every non-metric (form, isotonic) variant (host / device / parallel PAVA)
 #   skeleton spatial_pyramid
 #               bench_<name>.py --device cuda --quick (each under two minutes)
 #   unfold      bench_unfold.py at 1.5k, 5k and 15k; constrained_lian: bench_constrained_lian.py at 5k and 15k
@@ -84,6 +85,9 @@ for s in "$@"; do
              tests/test_arap.py tests/test_segmentation.py tests/test_constrained_lian.py tests/test_skeleton.py \
              tests/test_skeleton_deform.py tests/test_skeleton_method.py tests/test_voxel.py tests/test_surf3d.py \
              tests/test_spatial_pyramid.py tests/test_order_free.py tests/test_tet.py tests/test_figures.py tests/test_messy_meshes.py 2>&1 | tee "$OUT/tests_rows_cuda.log" | tail -25 ;;
+    nonmetric)  # every non-metric (form, isotonic) variant at the data sets' 2,000 vertices and at 5,000
+           PYTHONPATH=$SITE timeout 240 python3 "$BENCH/bench_smacof.py" --device cuda --sizes 2000,5000 --peer-max-n 0 \
+             --iters 10 --nm-iters 10 --repeat 3 --nm-variants all --tag _nm --out "$OUT" 2>&1 | tee "$OUT/$s.log" | tail -30 ;;
     euclidean)  # every size and solver, 5 repeats (issue 14's targets are medians)
            PYTHONPATH=$SITE timeout 240 python3 "$BENCH/bench_euclidean.py" --device cuda --repeats 5 --out "$OUT" 2>&1 \
              | tee "$OUT/$s.log" | tail -40 ;;
@@ -105,7 +109,7 @@ for s in "$@"; do
     bench) PYTHONPATH=$SITE timeout ${BENCH_S:-590} python3 "$BENCH/run.py" --device cuda --dataset ${DATASETS:-synthetic,synthetic_humans} \
              --jobs ${JOBS:-8} --out "$OUT/bench_cuda" --no-progress ${BENCH_ARGS:-} > "$OUT/bench_cuda.log" 2>&1
            tail -30 "$OUT/bench_cuda.log" ;;
-    *) echo "unknown section $s (tests tests_all rows_tests geodesics smacof cmbof compare euclidean unfold"\
+    *) echo "unknown section $s (tests tests_all rows_tests geodesics smacof cmbof compare euclidean nonmetric unfold"\
             "skeleton constrained_lian spatial_pyramid fullres fullres_all bench)"; exit 2 ;;
   esac
 done

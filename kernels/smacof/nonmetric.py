@@ -183,12 +183,14 @@ class NonmetricOperator:
         ``"matrix"`` (the default on OpenCL, which has no float atomics):
         the disparities are scattered into an ``n x n`` float32 matrix that
         the dense Guttman kernel streams.
-    isotonic : {"device", "host"}, optional
+    isotonic : {"device", "host", "parallel"}, optional
         Where the pool-adjacent-violators pass runs: a single-thread device
-        kernel, or scipy on the host after copying the ``G`` group sums
-        there and back (a host synchronisation every update).  Default: on
-        the device for the CPU and OpenCL, ``tuning.isotonic_on_cuda`` on
-        CUDA (one GPU thread walking ~10^6 groups is latency-bound).
+        kernel, scipy on the host after copying the ``G`` group sums there
+        and back (a host synchronisation every update), or (Warp devices)
+        the chunked merge-tree kernels of :mod:`.pava_parallel`, equal to
+        the others to float32 rounding.  Default: on the device for the CPU
+        and OpenCL, ``tuning.isotonic_on_cuda`` on CUDA (one GPU thread
+        walking ~10^6 groups is latency-bound).
     pairs : SortedPairs, optional
         The sorted pairs of this ``D`` if already built (the sort is the setup's cost).
     tuning : SmacofTuning, optional
@@ -255,8 +257,10 @@ class NonmetricOperator:
         self.tuning = check_tuning(tuning)
         if isotonic is None:
             isotonic = self.tuning.isotonic_on_cuda if self.device.is_cuda else "device"
-        if isotonic not in ("device", "host"):
-            raise ValueError(f"isotonic must be 'device' or 'host', got {isotonic!r}")
+        if isotonic not in ("device", "host", "parallel"):
+            raise ValueError(f"isotonic must be 'device', 'host' or 'parallel', got {isotonic!r}")
+        if isotonic == "parallel" and not self.device.is_warp:
+            raise ValueError("isotonic='parallel' runs on Warp devices (cpu / cuda); use 'device' or 'host' on OpenCL")
         self.form, self.isotonic = form, isotonic
         if pairs is not None and (not isinstance(pairs, SortedPairs) or pairs.n != n):
             raise ValueError(f"pairs must be the SortedPairs of this ({n}, {n}) matrix")
@@ -280,6 +284,9 @@ class NonmetricOperator:
             im.sync()
             if im.read_state() < 0:
                 im.assign_f32(im.gfit, self.pairs.host_isotonic(im.host_f32(im.gsum)))
+        elif self.isotonic == "parallel":
+            im.nm_gather(X)
+            im.nm_pava_parallel(self.pairs.n_all_pairs, chunk=self.tuning.pava_chunk)
         else:
             im.nm_gather(X)
             im.nm_pava(self.pairs.n_all_pairs, mode=1 if self._host_device else 0)

@@ -34,11 +34,14 @@ class SmacofTuning:
         Columns a CUDA thread visits per loop trip (their loads issued together).
     cuda_threads : int
         Threads a CUDA block (a power of two: the tree reduction).
-    isotonic_on_cuda : {"host", "device"}
+    isotonic_on_cuda : {"host", "device", "parallel"}
         Where non-metric SMACOF's pool-adjacent-violators pass runs on CUDA:
         scipy on the host (a copy of the group sums there and back each
-        update) or the single-thread device kernel. Host devices (Warp CPU,
-        OpenCL) always run it on the device.
+        update), the single-thread device kernel, or the chunked merge-tree
+        kernels of :mod:`.pava_parallel`. Host devices (Warp CPU, OpenCL)
+        always run the single-thread kernel unless told otherwise.
+    pava_chunk : int
+        Groups a thread of the parallel PAVA's first pass solves sequentially.
     """
 
     fast_math: bool = True
@@ -46,6 +49,7 @@ class SmacofTuning:
     cuda_unroll: int = 1
     cuda_threads: int = GUTTMAN_THREADS
     isotonic_on_cuda: str = "host"
+    pava_chunk: int = 256
 
     def __post_init__(self):
         if int(self.cuda_rows) < 1 or int(self.cuda_unroll) < 1:
@@ -53,5 +57,7 @@ class SmacofTuning:
         t = int(self.cuda_threads)
         if t < 32 or t & (t - 1):
             raise ValueError(f"cuda_threads must be a power of two >= 32, got {self.cuda_threads}")
-        if self.isotonic_on_cuda not in ("host", "device"):
-            raise ValueError(f"isotonic_on_cuda must be 'host' or 'device', got {self.isotonic_on_cuda!r}")
+        if self.isotonic_on_cuda not in ("host", "device", "parallel"):
+            raise ValueError(f"isotonic_on_cuda must be 'host', 'device' or 'parallel', got {self.isotonic_on_cuda!r}")
+        if int(self.pava_chunk) < 1:
+            raise ValueError(f"pava_chunk must be >= 1, got {self.pava_chunk}")

@@ -147,6 +147,16 @@ class WarpBackend:
                       inputs=[self.blk, self.info, self.nm.g_first, self.state, gfit],
                       device=self.d)
 
+    def nm_pava_parallel(self, target_ss, *, chunk):
+        """The parallel PAVA (:mod:`.pava_parallel`) over the group sums into ``gfit``, normalised to ``target_ss``."""
+        from .pava_parallel import ParallelPava
+
+        pv = getattr(self, "_ppava", None)
+        if pv is None or pv.chunk != int(chunk):
+            pv = self._ppava = ParallelPava(self.nm.n_groups, self.nm.g_first, self.d, chunk=chunk)
+        st, grouped = self._grp()
+        pv.run(self.gsum, self.dummy_f, 0, st, grouped, float(target_ss), self.state, self.gfit)
+
     def nm_reset_pairs(self):
         self.acc.zero_()
         self.stats.zero_()
