@@ -36,18 +36,12 @@ exact.  Kernels return at once when ``state[0] >= 0`` (a converged run).
 from __future__ import annotations
 
 from ..device import warp
+from .nonmetric_kernels import _group_range as _range
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})
 
 __all__ = ["ParallelPava"]
-
-
-@wp.func
-def _range(starts: wp.array(dtype=wp.int32), grouped: int, g: int):
-    if grouped != 0:
-        return starts[g], starts[g + 1]
-    return g, g + 1
 
 
 @wp.func
