@@ -215,6 +215,10 @@ class ParallelPava:
         A Warp device name.
     chunk : int
         Groups a thread of the first pass solves sequentially (``>= 1``).
+
+    The scratch is 48 bytes a group (float64 block sums and weights; int32
+    block bounds, links, live flags, start flags, ranks; float32 values),
+    allocated once here and reused by every :meth:`run`.
     """
 
     def __init__(self, G: int, g_first: int, device: str, chunk: int = 256):
