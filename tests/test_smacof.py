@@ -284,7 +284,7 @@ def test_host_isotonic_without_ties_matches_numpy(device, rng):
     M_ref = _nm_reference(D, X)
     for form, iso in _nm_forms(device):
         op = NonmetricOperator(D, device=device, max_iter=2, form=form, isotonic=iso)
-        assert op.pairs.starts is None and op.pairs._fit_weights() is None
+        assert op.pairs.starts is None and op.pairs.fit_weights is None
         I, J = op.pairs.pair_indices()
         np.testing.assert_allclose(op.disparities(X), M_ref[I, J], rtol=2e-6, atol=1e-6, err_msg=f"{form}/{iso}")
 

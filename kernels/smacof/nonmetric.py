@@ -11,6 +11,7 @@ dissimilarity order (the disparities ``dhat``, normalised so that
 
 from __future__ import annotations
 
+import functools
 import types
 
 import numpy as np
@@ -125,21 +126,18 @@ class SortedPairs:
         """``(I, J)``, ``(m,) int64`` each: the pairs in sorted order."""
         return (self.ij >> 16).astype(np.int64), (self.ij & 0xFFFF).astype(np.int64)
 
-    def _fit_weights(self):
-        """``(G - g_first,) float64`` pairs per fitted group (computed once), or None when every group
-        is one pair (the unweighted fit)."""
-        w = getattr(self, "_w_fit", False)
-        if w is False:
-            c = self.counts()[self.g_first:]
-            w = None if bool((c == 1).all()) else c.astype(np.float64)
-            self._w_fit = w
-        return w
+    @functools.cached_property
+    def fit_weights(self):
+        """``(G - g_first,) float64`` pairs per fitted group, or None when every group is one pair
+        (the unweighted fit)."""
+        c = self.counts()[self.g_first:]
+        return None if bool((c == 1).all()) else c.astype(np.float64)
 
     def normalise(self, gfit: np.ndarray) -> np.ndarray:
         """Scale per-group disparities so that ``sum over pairs of dhat^2 = n (n - 1) / 2`` (scikit-learn)."""
         g = np.asarray(gfit, np.float64)
         gf = g[self.g_first:]
-        w = self._fit_weights()
+        w = self.fit_weights
         ss = float(np.dot(w, gf * gf)) if w is not None else float(np.dot(gf, gf))
         out = g * np.sqrt(self.n_all_pairs / ss) if ss > 0 else g.copy()
         out[: self.g_first] = 0.0
@@ -153,7 +151,7 @@ class SortedPairs:
         """Normalised per-group isotonic fit of the group distance sums, with scipy (the host path)."""
         from scipy.optimize import isotonic_regression as _scipy_iso
 
-        w = self._fit_weights()
+        w = self.fit_weights
         y = np.asarray(gsum)[self.g_first:].astype(np.float64)  # a copy: divided in place
         if w is not None:
             np.divide(y, w, out=y)
@@ -279,16 +277,14 @@ class NonmetricOperator:
         im = self._impl
         if first:
             return im.gfit0
+        im.nm_gather(X)
         if self.isotonic == "host":
-            im.nm_gather(X)
             im.sync()
             if im.read_state() < 0:
                 im.assign_f32(im.gfit, self.pairs.host_isotonic(im.host_f32(im.gsum)))
         elif self.isotonic == "parallel":
-            im.nm_gather(X)
             im.nm_pava_parallel(self.pairs.n_all_pairs, chunk=self.tuning.pava_chunk)
         else:
-            im.nm_gather(X)
             im.nm_pava(self.pairs.n_all_pairs, mode=1 if self._host_device else 0)
         return im.gfit
 

@@ -36,20 +36,13 @@ exact.  Kernels return at once when ``state[0] >= 0`` (a converged run).
 from __future__ import annotations
 
 from ..device import warp
+from .nonmetric_kernels import _group_point
 from .nonmetric_kernels import _group_range as _range
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})
 
 __all__ = ["ParallelPava"]
-
-
-@wp.func
-def _weight(gw: wp.array(dtype=wp.float32), weighted: int, starts: wp.array(dtype=wp.int32), grouped: int, g: int):
-    if weighted != 0:
-        return wp.float64(gw[g])
-    lo, hi = _range(starts, grouped, g)
-    return wp.float64(hi - lo)
 
 
 @wp.func
@@ -73,8 +66,7 @@ def _chunk_pava(gsum: wp.array(dtype=wp.float32), gw: wp.array(dtype=wp.float32)
     b = wp.min(a + chunk, G)
     top = a - 1  # slots a .. top hold the chunk's finished blocks
     for g in range(a, b):
-        s = wp.float64(gsum[g])
-        w = _weight(gw, weighted, starts, grouped, g)
+        s, w = _group_point(gsum, gw, weighted, starts, grouped, g)
         first = g
         # pool back while the block below is not below the new one (no short-circuit `and` in
         # kernels: the index is tested before the slot is read)
