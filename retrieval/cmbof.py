@@ -60,7 +60,7 @@ import numpy as np
 
 from canonforms.canon.mesh import Mesh
 
-from .features import Codebook, check_meshes, mirror_descriptors
+from .features import Codebook, ViewDescriptors, check_meshes, mirror_descriptors, quantises_on_device
 from .vocabulary import order_free_rows
 from .pose import POSE_METHODS, Pose, pose_normalise
 from .views import N_VIEWS, rotation_permutations, symmetry_permutations, view_directions, view_frames
@@ -112,7 +112,8 @@ class CMBOF:
         ``cv2.SIFT_create`` keywords
         (:data:`~canonforms.retrieval.features.SIFT_DEFAULTS`).
     device : str, optional
-        Device of the renderer and the clock-matching kernel.
+        Device of the renderer, the clock-matching kernel and, on a Warp GPU,
+        the nearest-word search (:func:`~canonforms.retrieval.features.quantises_on_device`).
     random_state : int
         Seeds the codebook and the rectilinearity restarts.  The codebook is
         drawn from the pooled descriptors in a canonical order
@@ -155,7 +156,8 @@ class CMBOF:
         ``"pose"``, ``"render"`` (the views on ``device``, back on the host as 8-bit images), ``"sift"`` (rendered views), ``"sift_mirror"``
         (mirrored views: the bin permutation, or the second SIFT run with
         ``"recompute"``; 0 unless ``symmetries=48``), ``"histogram"`` (all
-        views), ``"descriptor"`` (their sum), and ``"cpu_<stage>"``: the
+        views; on a Warp GPU every mesh's views are quantised in one device
+        search, and each mesh gets an equal share of it), ``"descriptor"`` (their sum), and ``"cpu_<stage>"``: the
         process CPU seconds of each stage (all threads); and for the last matching: ``"match"`` (total seconds),
         ``"match_pairs"`` (number of ordered pairs) and ``"match_per_pair"``.
         With ``pipeline`` a mesh's ``"sift"`` runs from the submission of its
@@ -331,14 +333,26 @@ class CMBOF:
         self.codebook_ = self.codebooks_[0]
         self.n_fit_descriptors_ = int(X.shape[0])
 
-    def _histograms(self, feats) -> np.ndarray:
-        H = np.zeros((len(feats), self.n_descriptor_views, self.codebook_.n_words), np.float32)
-        t_hist, c_hist = [], []
-        for i, views in enumerate(feats):
+    def _view_descriptors(self, feats):
+        """The stacked views for the device word search, or None where the host quantises mesh by mesh."""
+        return ViewDescriptors(feats, self.device) if quantises_on_device(self.device) else None
+
+    def _histograms(self, feats, stacked=None) -> np.ndarray:
+        if stacked is not None:
+            # every mesh's views in one device search: each mesh is charged an equal share
             t0, c0 = time.perf_counter(), time.process_time()
-            H[i] = self.codebook_.histograms(views)
-            t_hist.append(time.perf_counter() - t0)
-            c_hist.append(time.process_time() - c0)
+            H = stacked.histograms(self.codebook_)
+            n = max(1, len(feats))
+            t_hist = [(time.perf_counter() - t0) / n] * len(feats)
+            c_hist = [(time.process_time() - c0) / n] * len(feats)
+        else:
+            H = np.zeros((len(feats), self.n_descriptor_views, self.codebook_.n_words), np.float32)
+            t_hist, c_hist = [], []
+            for i, views in enumerate(feats):
+                t0, c0 = time.perf_counter(), time.process_time()
+                H[i] = self.codebook_.histograms(views)
+                t_hist.append(time.perf_counter() - t0)
+                c_hist.append(time.process_time() - c0)
         self.timings_["histogram"] = t_hist
         self.timings_["cpu_histogram"] = c_hist
         parts = ("pose", "render", "sift", "sift_mirror")
@@ -374,7 +388,8 @@ class CMBOF:
         self._check_fitted()
         meshes = check_meshes(meshes)
         self.timings_ = {}
-        return self._histograms(self._features(meshes))
+        feats = self._features(meshes)
+        return self._histograms(feats, self._view_descriptors(feats))
 
     def fit_transform(self, meshes: Sequence[Mesh]) -> np.ndarray:
         """:meth:`fit` then :meth:`transform`, rendering and describing each mesh once."""
@@ -382,7 +397,7 @@ class CMBOF:
         self.timings_ = {}
         feats = self._features(meshes)
         self._fit_codebook(feats)
-        return self._histograms(feats)
+        return self._histograms(feats, self._view_descriptors(feats))
 
     def describe(self, mesh: Mesh) -> np.ndarray:
         """Descriptor of one mesh, ``(66, K)`` (or ``(132, K)``) float32."""
@@ -463,11 +478,12 @@ class CMBOF:
             self._fit_codebook(feats)
         first = self.codebook_
         books = self.codebooks_ or [first]
+        stacked = self._view_descriptors(feats)
         Ds = []
         try:
             for cb in books:
                 self.codebook_ = cb
-                Ds.append(self.distances(self._histograms(feats)))
+                Ds.append(self.distances(self._histograms(feats, stacked)))
         finally:
             self.codebook_ = first
         self.distance_matrices_ = np.stack(Ds)

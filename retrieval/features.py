@@ -36,7 +36,9 @@ __all__ = [
     "mirror_permutation",
     "mirror_descriptors",
     "Codebook",
+    "ViewDescriptors",
     "check_meshes",
+    "quantises_on_device",
 ]
 
 #: OpenCV SIFT parameters (``cv2.SIFT_create`` keywords) used unless overridden.
@@ -396,17 +398,26 @@ class Codebook:
             return cls(km.cluster_centers_.astype(np.float32), method="kmeans")
         raise ValueError(f"codebook method must be 'random' or 'kmeans', got {method!r}")
 
-    def assign(self, descriptors) -> np.ndarray:
+    def assign(self, descriptors, *, device=None) -> np.ndarray:
         """Nearest word (Euclidean) of each descriptor, ``(M,) int64``.
 
-        One blocked float32 matrix product for all descriptors (all views of
-        a shape at once, from :meth:`histograms`), ``argmin_k |w_k|^2 - 2 x . w_k``:
+        On the host (``device`` the CPU or an OpenCL device; None: the default
+        device, :func:`quantises_on_device`): one blocked
+        float32 matrix product for all descriptors (all views of a shape at
+        once, from :meth:`histograms`), ``argmin_k |w_k|^2 - 2 x . w_k``:
         exact for integer descriptors and integer words (the random codebook),
         since every partial sum is an integer below 2^24; ties go to the lower
         word index.  For k-means centres it agrees with a float64 search up to
-        near-ties at float32 resolution.
+        near-ties at float32 resolution.  On a Warp GPU
+        (:func:`~canonforms.kernels.wordassign.nearest_words`): the same words
+        for integer words, the same tie rule, and near-ties of k-means centres
+        may fall the other way.
         """
         X = _as_descriptors(descriptors)
+        if quantises_on_device(device):
+            from canonforms.kernels.wordassign import nearest_words
+
+            return nearest_words(X, self.words, device=device)
         out = np.empty(X.shape[0], np.int64)
         WT = self.words.T
         for s in range(0, X.shape[0], _BLOCK):
@@ -417,13 +428,15 @@ class Codebook:
             out[s : s + _BLOCK] = d.argmin(axis=1)
         return out
 
-    def histograms(self, descriptors_per_view: Sequence[np.ndarray]) -> np.ndarray:
+    def histograms(self, descriptors_per_view: Sequence[np.ndarray], *, device=None) -> np.ndarray:
         """Word-count histogram of each view.
 
         Parameters
         ----------
         descriptors_per_view : sequence of k arrays (n_v, 128)
             Views without features give an all-zero row.
+        device : str, optional
+            Where the words are searched (:meth:`assign`).
 
         Returns
         -------
@@ -440,10 +453,71 @@ class Codebook:
         H = np.zeros((len(views), self.n_words), np.float32)
         if sizes.sum() == 0:
             return H
-        words = self.assign(np.concatenate([v for v, n in zip(views, sizes) if n]))
-        view_of = np.repeat(np.arange(len(views)), sizes)
-        counts = np.bincount(view_of * self.n_words + words, minlength=H.size)
-        return counts.reshape(H.shape).astype(np.float32)
+        words = self.assign(np.concatenate([v for v, n in zip(views, sizes) if n]), device=device)
+        return _counts(words, np.repeat(np.arange(len(views)), sizes), H.shape)
+
+
+def _counts(words, view_of, shape) -> np.ndarray:
+    """``(..., K) float32`` word counts from each descriptor's word and flat view index."""
+    K = shape[-1]
+    return np.bincount(view_of * K + words, minlength=int(np.prod(shape))).reshape(shape).astype(np.float32)
+
+
+def quantises_on_device(device) -> bool:
+    """Whether :meth:`Codebook.assign` searches the words on ``device`` (None: the default device).
+
+    True for a Warp GPU; the Warp CPU and OpenCL devices quantise with the host BLAS.
+    """
+    from canonforms.kernels import resolve_device
+
+    dev = resolve_device(device)
+    return dev.is_warp and not dev.is_cpu
+
+
+class ViewDescriptors:
+    """The descriptors of every view of several shapes, quantised on one codebook after another.
+
+    ``ViewDescriptors(feats, device).histograms(codebook)`` is
+    ``np.stack([codebook.histograms(views, device=device) for views in feats])``
+    (the same counts): the views are stacked once, and on a Warp GPU
+    (:func:`quantises_on_device`) uploaded once
+    (:class:`~canonforms.kernels.wordassign.WordSearch`) and searched for
+    every codebook in one launch.
+
+    Parameters
+    ----------
+    feats : sequence of N sequences of V arrays (n_v, 128)
+        Per shape, per view descriptors (every shape the same ``V``).
+    device : str, optional
+    """
+
+    def __init__(self, feats, device=None):
+        feats = [list(views) for views in feats]
+        V = {len(views) for views in feats}
+        if len(V) > 1:
+            raise ValueError(f"every shape needs the same number of views, got {sorted(V)}")
+        self.shape = (len(feats), V.pop() if V else 0)
+        flat = [np.asarray(v) for views in feats for v in views]
+        for i, v in enumerate(flat):
+            if v.size and (v.ndim != 2 or v.shape[1] != _DESCRIPTOR_DIM):
+                raise ValueError(f"view {i} descriptors must be (n, {_DESCRIPTOR_DIM}), got {v.shape}")
+        sizes = np.array([v.shape[0] if v.size else 0 for v in flat], dtype=np.int64)
+        self._view_of = np.repeat(np.arange(len(flat)), sizes)
+        kept = [v for v, n in zip(flat, sizes) if n]
+        self._X = _as_descriptors(np.concatenate(kept)) if kept else np.zeros((0, _DESCRIPTOR_DIM), np.uint8)
+        self._search = None
+        if quantises_on_device(device) and self._X.shape[0]:
+            from canonforms.kernels.wordassign import WordSearch
+
+            self._search = WordSearch(self._X, device)
+
+    def histograms(self, codebook: "Codebook") -> np.ndarray:
+        """``(N, V, K) float32`` word counts of every shape's views on ``codebook``."""
+        shape = (*self.shape, codebook.n_words)
+        if self._X.shape[0] == 0:
+            return np.zeros(shape, np.float32)
+        words = codebook.assign(self._X) if self._search is None else self._search.nearest(codebook.words)
+        return _counts(words, self._view_of, shape)
 
 
 def check_meshes(meshes) -> list[Mesh]:

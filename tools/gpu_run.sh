@@ -63,7 +63,8 @@ for s in "$@"; do
              python3 -m pytest -q $NPAR -p no:cacheprovider tests/test_geodesics.py tests/test_sampling.py \
              tests/test_smacof.py tests/test_mds.py tests/test_dense.py tests/test_variants.py tests/test_device.py \
              tests/test_raster.py tests/test_clockmatch.py tests/test_pose_kernel.py tests/test_heat.py \
-             tests/test_cmbof.py tests/test_fullres_tiles.py tests/test_memory.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
+             tests/test_cmbof.py tests/test_fullres_tiles.py tests/test_memory.py tests/test_wordassign.py \
+             tests/test_pava_parallel.py tests/test_cuda_wait.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -25 ;;
     tests_all) PYTHONPATH=$SITE CANONFORMS_TEST_BACKENDS=cuda:0 CANONFORMS_DEVICE=cuda:0 timeout 550 \
              python3 -m pytest -q $NPAR -p no:cacheprovider tests 2>&1 | tee "$OUT/tests_all_cuda.log" | tail -25 ;;
     geodesics) geodesics "$SITE" "$BENCH" "$TAG" ;;

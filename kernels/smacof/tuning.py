@@ -48,7 +48,7 @@ class SmacofTuning:
     cuda_rows: int = 4
     cuda_unroll: int = 1
     cuda_threads: int = GUTTMAN_THREADS
-    isotonic_on_cuda: str = "host"
+    isotonic_on_cuda: str = "parallel"
     pava_chunk: int = 256
 
     def __post_init__(self):
