@@ -529,7 +529,7 @@ def _size_params(size, sizes: dict, allowed: set, what: str) -> dict:
 
 
 def load_synthetic(*, variant: str | None = None, size=None, seed: int = 0, n_vertices: int | None = None,
-                   progress: bool = True, cache: bool = True, cache_dir=None) -> Dataset:
+                   progress: bool = True, cache: bool = True, cache_dir=None, jobs: int = 1) -> Dataset:
     """The built-in ``synthetic`` set (see :mod:`canonforms.retrieval.synthetic`): non-rigid classes.
 
     ``size``: None or ``"small"`` (17 classes x 4 subjects x 1 pose = 68
@@ -539,7 +539,9 @@ def load_synthetic(*, variant: str | None = None, size=None, seed: int = 0, n_ve
     ``classes``, ``remesh``, ``pose_strength``) over the small defaults.
     ``remesh`` is on unless the dict turns it off (shared connectivity within
     each body plan, for correspondence tests).  ``n_vertices`` overrides the
-    size's vertex count.  Subjects are ``"<class>_s<k>"``; poses are the
+    size's vertex count.  ``jobs``: processes generating the models the
+    on-disk cache lacks (:func:`synthetic.generate`; the same meshes for any
+    value).  Subjects are ``"<class>_s<k>"``; poses are the
     pose index within the subject (drawn per model: equal indices do not
     mean equal poses here, unlike ``synthetic_humans``).
     """
@@ -549,7 +551,7 @@ def load_synthetic(*, variant: str | None = None, size=None, seed: int = 0, n_ve
     if n_vertices is not None:
         params["n_vertices"] = n_vertices
     meshes = _synthetic.generate(**params, seed=seed, variant=variant, cache=cache, cache_dir=cache_dir,
-                                 progress=progress)
+                                 progress=progress, jobs=jobs)
     labels = [m.metadata["class"] for m in meshes]
     subjects = [f"{m.metadata['class']}_s{m.metadata['subject']}" for m in meshes]
     poses = [m.metadata["pose"] for m in meshes]
@@ -560,7 +562,7 @@ def load_synthetic(*, variant: str | None = None, size=None, seed: int = 0, n_ve
 
 
 def load_synthetic_humans(*, variant: str | None = None, size=None, seed: int = 0, n_vertices: int | None = None,
-                          progress: bool = True, cache: bool = True, cache_dir=None) -> Dataset:
+                          progress: bool = True, cache: bool = True, cache_dir=None, jobs: int = 1) -> Dataset:
     """The built-in ``synthetic_humans`` set: a class a subject, every subject in the same poses.
 
     SHREC'14-style (see :func:`synthetic.generate_humans`).  ``size``: None or
@@ -570,13 +572,14 @@ def load_synthetic_humans(*, variant: str | None = None, size=None, seed: int = 
     Labels and subjects are ``"human_00"`` ...; ``poses`` are shared pose
     labels: pose ``p`` is the same articulation on every subject (what the
     paper's Table 6 needs, :func:`canonforms.retrieval.metrics.pose_confusion`).
+    ``jobs`` as in :func:`load_synthetic`.
     """
     params = _size_params(size, _synthetic.HUMAN_SIZES,
                           {"n_subjects", "n_poses", "n_vertices", "remesh", "pose_strength"}, "synthetic_humans")
     if n_vertices is not None:
         params["n_vertices"] = n_vertices
     meshes = _synthetic.generate_humans(**params, seed=seed, variant=variant, cache=cache, cache_dir=cache_dir,
-                                        progress=progress)
+                                        progress=progress, jobs=jobs)
     labels = [m.metadata["human"] for m in meshes]
     poses = [m.metadata["pose"] for m in meshes]
     name = "synthetic_humans" + (f"_{variant}" if variant else "")
@@ -612,7 +615,7 @@ def _detect_layout(folder: Path) -> str:
 
 def load_dataset(name_or_path="synthetic", *, variant: str | None = None, size=None, seed: int = 0,
                  layout: str | None = None, n_vertices: int | None = None, progress: bool = True,
-                 cla_path=None, cache: bool = True) -> Dataset:
+                 cla_path=None, cache: bool = True, jobs: int = 1) -> Dataset:
     """Load the built-in ``"synthetic"`` set or a benchmark from a folder.
 
     Parameters
@@ -638,6 +641,10 @@ def load_dataset(name_or_path="synthetic", *, variant: str | None = None, size=N
         Class file for the PSB and SHREC layouts.
     cache : bool
         Synthetic only: use the on-disk model cache.
+    jobs : int
+        Synthetic only: processes generating the models the cache lacks (the
+        same meshes for any value).  They are spawned, so a script passing
+        ``jobs > 1`` runs under ``if __name__ == "__main__":``.
 
     Returns
     -------
@@ -654,7 +661,7 @@ def load_dataset(name_or_path="synthetic", *, variant: str | None = None, size=N
         if layout not in (None, name_or_path):
             raise ValueError(f"layout={layout!r} does not apply to the {name_or_path} data set")
         return BUILTIN[name_or_path](variant=variant, size=size, seed=seed, n_vertices=n_vertices,
-                                     progress=progress, cache=cache)
+                                     progress=progress, cache=cache, jobs=jobs)
     folder = Path(os.fspath(name_or_path))
     if not folder.exists():
         raise FileNotFoundError(

@@ -423,3 +423,22 @@ def test_calibration_report_on_a_small_set(capsys):
     assert rep["other plan"]["icp"] > rep["same subject, other pose"]["icp"]
     with capsys.disabled():
         print("\n" + C.format_calibration(rep, "calibration (3 classes x 2 subjects x 2 poses, 500 vertices)"))
+
+
+def test_generation_in_processes_gives_the_same_meshes(tmp_path):
+    kw = dict(n_subjects=2, n_poses=3, n_vertices=400, cache=False)
+    serial = S.generate_humans(**kw)
+    spread = S.generate_humans(**kw, jobs=3)
+    assert [m.name for m in spread] == [m.name for m in serial]
+    for a, b in zip(serial, spread):
+        np.testing.assert_array_equal(a.V, b.V)
+        np.testing.assert_array_equal(a.F, b.F)
+        assert a.metadata == b.metadata
+    # through the cache: the workers write it, a second call reads it back
+    first = S.generate(n_classes=2, n_subjects=2, n_vertices=400, cache_dir=tmp_path, jobs=2)
+    assert len(list(tmp_path.glob("*.npz"))) == 4
+    again = S.generate(n_classes=2, n_subjects=2, n_vertices=400, cache_dir=tmp_path, jobs=2)
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a.V, b.V)
+    with pytest.raises(ValueError, match="jobs"):
+        S.generate(n_classes=1, n_subjects=1, n_vertices=400, cache=False, jobs=0)

@@ -205,7 +205,7 @@ def main(argv=None) -> int:
     entries, extra = [], []
     totals = {"cached": 0, "computed": 0, "failed": 0}
     for spec in specs_ds:
-        ds = load(spec, size=size, n_vertices=args.n_vertices, progress=args.progress)
+        ds = load(spec, size=size, n_vertices=args.n_vertices, progress=args.progress, jobs=max(1, args.jobs))
         n_all = len(ds)
         if args.limit:
             ds = ds.subset(stratified_limit(ds.labels, args.limit))

@@ -78,10 +78,11 @@ def parse_specs(text: str, *, variant: str | None = None, layout: str | None = N
     return specs
 
 
-def load(spec: DatasetSpec, *, size=None, n_vertices=None, progress=True):
+def load(spec: DatasetSpec, *, size=None, n_vertices=None, progress=True, jobs: int = 1):
+    """Load one data set; a built-in set generates the models its cache lacks in ``jobs`` processes."""
     from canonforms.retrieval import load_dataset
 
-    kw = {}
+    kw = {"jobs": jobs} if spec.builtin else {}
     if spec.variant:
         kw["variant"] = spec.variant
     if spec.builtin and size is not None:

@@ -267,29 +267,47 @@ def generate_model(
         Unknown class or variant, negative indices, ``n_vertices < 200``,
         ``pose_strength`` outside ``[0, 1.5]`` or not a number.
     """
+    params = _params(cls, subject, pose, n_vertices, seed, variant, remesh, pose_strength, shared_poses)
+    return _mesh(params, _arrays(params, cache, cache_dir))
+
+
+def _params(cls, subject, pose, n_vertices, seed, variant, remesh, pose_strength, shared_poses) -> dict:
+    """The checked, normalised arguments of one model: its identity and its cache key's content."""
     _check_args(cls, subject, pose, n_vertices, variant, pose_strength)
-    subject, pose, n_vertices, seed = int(subject), int(pose), int(n_vertices), int(seed)
-    pose_strength = float(pose_strength)
-    params = dict(cls=cls, subject=subject, pose=pose, n_vertices=n_vertices, seed=seed,
-                  variant=variant, remesh=bool(remesh), pose_strength=pose_strength,
-                  shared_poses=bool(shared_poses))
-    key = _cache_key(params)
-    got = None
-    path = None
-    if cache:
-        path = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-        path = path / f"{cls}_s{subject}_p{pose}_{key}.npz"
-        if path.exists():
-            got = _cache_load(path)
+    return dict(cls=cls, subject=int(subject), pose=int(pose), n_vertices=int(n_vertices), seed=int(seed),
+                variant=variant, remesh=bool(remesh), pose_strength=float(pose_strength),
+                shared_poses=bool(shared_poses))
+
+
+def _cache_path(params: dict, cache_dir) -> Path:
+    base = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    return base / f"{params['cls']}_s{params['subject']}_p{params['pose']}_{_cache_key(params)}.npz"
+
+
+def _arrays(params: dict, cache: bool, cache_dir):
+    """``(V, F)`` of one model: from the on-disk cache, else built (and cached)."""
+    path = _cache_path(params, cache_dir) if cache else None
+    got = _cache_load(path) if path is not None and path.exists() else None
     if got is None:
-        got = _build(cls, subject, pose, n_vertices, seed, variant, bool(remesh), pose_strength,
-                     bool(shared_poses))
-        if cache:
+        p = params
+        got = _build(p["cls"], p["subject"], p["pose"], p["n_vertices"], p["seed"], p["variant"], p["remesh"],
+                     p["pose_strength"], p["shared_poses"])
+        if path is not None:
             _cache_save(path, *got)
-    V, F = got
+    return got
+
+
+def _arrays_task(args):
+    """:func:`_arrays` in a worker process of :func:`_generate_all`."""
+    return _arrays(*args)
+
+
+def _mesh(params: dict, arrays) -> Mesh:
+    V, F = arrays
+    cls, subject, pose, variant, remesh = (params[k] for k in ("cls", "subject", "pose", "variant", "remesh"))
     plan = CLASS_PROFILES[cls].plan
     shared = not remesh and variant != "topo_noise"
-    conn = f"{plan}/n{n_vertices}" if shared else f"{cls}/s{subject}/p{pose}/{key}"
+    conn = f"{plan}/n{params['n_vertices']}" if shared else f"{cls}/s{subject}/p{pose}/{_cache_key(params)}"
     name = f"{cls}_s{subject}_p{pose}" + (f"_{variant}" if variant else "") + ("_remesh" if remesh else "")
     meta = dict(params)
     meta.pop("cls")
@@ -297,12 +315,53 @@ def generate_model(
     return Mesh(V, F, name, meta)
 
 
-def _progress(jobs, desc, progress):
-    if not progress:
-        return jobs
-    from tqdm.auto import tqdm
+def _check_jobs(jobs) -> int:
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise ValueError(f"jobs must be a positive int, got {jobs!r}")
+    return int(jobs)
 
-    return tqdm(jobs, desc=desc, unit="model")
+
+def _generate_all(params: list, *, cache: bool, cache_dir, jobs: int, progress: bool, desc: str) -> list[Mesh]:
+    """The models of ``params`` (from :func:`_params`), in order.
+
+    With ``jobs > 1`` the models missing from the cache are built in that
+    many spawned processes (contiguous runs of models a process, so its
+    per-subject and per-plan memos are reused).  Every model is a pure
+    function of its parameters, so the meshes are the same bit for bit
+    whatever ``jobs`` is.
+    """
+    jobs = _check_jobs(jobs)
+    arrays: list = [None] * len(params)
+    todo = list(range(len(params)))
+    if cache:
+        todo = [i for i in todo if not _cache_path(params[i], cache_dir).exists()]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(params), desc=desc, unit="model")
+    if jobs > 1 and len(todo) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        workers = min(jobs, len(todo))
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+            results = ex.map(_arrays_task, [(params[i], cache, cache_dir) for i in todo],
+                             chunksize=max(1, len(todo) // (4 * workers)))
+            for i, got in zip(todo, results):
+                arrays[i] = got
+                if bar is not None:
+                    bar.update()
+    out = []
+    for i, p in enumerate(params):
+        if arrays[i] is None:
+            arrays[i] = _arrays(p, cache, cache_dir)  # cached ones (and all of them with jobs=1)
+            if bar is not None:
+                bar.update()
+        out.append(_mesh(p, arrays[i]))
+    if bar is not None:
+        bar.close()
+    return out
 
 
 def _positive(**kw):
@@ -325,6 +384,7 @@ def generate(
     cache: bool = True,
     cache_dir: str | os.PathLike | None = None,
     progress: bool = False,
+    jobs: int = 1,
 ) -> list[Mesh]:
     """The default ``synthetic`` data set: every (class, subject, pose), in that nesting order.
 
@@ -334,7 +394,9 @@ def generate(
     models of 2,000 vertices, each re-meshed on its own (``remesh=True``),
     each pose drawn for its model: every model is another body in another
     pose, so no two models of a class share a body (as TOSCA's classes of
-    similar animals do not).  Other parameters as in :func:`generate_model`.
+    similar animals do not).  ``jobs``: processes building the models that
+    are not cached (the same meshes for any value).  Other parameters as in
+    :func:`generate_model`.
     """
     if classes is None:
         if n_classes is None:
@@ -349,12 +411,9 @@ def generate(
         if bad or not classes:
             raise ValueError(f"unknown synthetic class(es) {bad}; known: {', '.join(ALL_CLASSES)}")
     _positive(n_subjects=n_subjects, n_poses=n_poses)
-    jobs = [(c, s, p) for c in classes for s in range(n_subjects) for p in range(n_poses)]
-    return [
-        generate_model(c, s, p, n_vertices=n_vertices, seed=seed, variant=variant, remesh=remesh,
-                       pose_strength=pose_strength, cache=cache, cache_dir=cache_dir)
-        for c, s, p in _progress(jobs, "synthetic", progress)
-    ]
+    params = [_params(c, s, p, n_vertices, seed, variant, remesh, pose_strength, False)
+              for c in classes for s in range(n_subjects) for p in range(n_poses)]
+    return _generate_all(params, cache=cache, cache_dir=cache_dir, jobs=jobs, progress=progress, desc="synthetic")
 
 
 def human_subject(k: int) -> tuple[str, int]:
@@ -374,6 +433,7 @@ def generate_humans(
     cache: bool = True,
     cache_dir: str | os.PathLike | None = None,
     progress: bool = False,
+    jobs: int = 1,
 ) -> list[Mesh]:
     """The ``synthetic_humans`` set: ``n_subjects`` human bodies, each in the same ``n_poses`` poses.
 
@@ -384,16 +444,14 @@ def generate_humans(
     with its own proportion draw (:func:`human_subject`).  Models come in
     (subject, pose) order; metadata ``human`` (``"human_03"``) names the
     subject.  Default: 10 subjects x 10 poses = 100 models of 2,000 vertices.
+    ``jobs`` as in :func:`generate`.
     """
     _positive(n_subjects=n_subjects, n_poses=n_poses)
-    jobs = [(k, p) for k in range(n_subjects) for p in range(n_poses)]
-    out = []
-    for k, p in _progress(jobs, "synthetic_humans", progress):
-        body, draw = human_subject(k)
-        m = generate_model(body, draw, p, n_vertices=n_vertices, seed=seed, variant=variant, remesh=remesh,
-                           pose_strength=pose_strength, shared_poses=True, cache=cache, cache_dir=cache_dir)
-        out.append(m.with_metadata(human=f"human_{k:02d}"))
-    return out
+    pairs = [(k, p) for k in range(n_subjects) for p in range(n_poses)]
+    params = [_params(*human_subject(k), p, n_vertices, seed, variant, remesh, pose_strength, True) for k, p in pairs]
+    meshes = _generate_all(params, cache=cache, cache_dir=cache_dir, jobs=jobs, progress=progress,
+                           desc="synthetic_humans")
+    return [m.with_metadata(human=f"human_{k:02d}") for m, (k, _) in zip(meshes, pairs)]
 
 
 def edge_length_change(a: Mesh, b: Mesh) -> tuple[float, float]:
