@@ -167,7 +167,7 @@ def sparse_guttman_step(pairs, delta, weights, X, *, device=None, tuning: Sparse
 
 def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float = 1e-3, solver: str = "auto",
                   cg_iters: int = 10, cg_tol: float | None = CG_TOL, cg_max: int = 1000, device=None,
-                  tuning: SparseSmacofTuning = SPARSE_SMACOF_DEFAULT) -> SparseSmacofResult:
+                  tuning: SparseSmacofTuning = SPARSE_SMACOF_DEFAULT, connected: bool = False) -> SparseSmacofResult:
     """Sparse-weight SMACOF from ``X0`` (see the module docstring).
 
     Parameters
@@ -203,6 +203,11 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
     device : None or str
     tuning : SparseSmacofTuning
         Launch shapes (no effect on the result beyond float32 rounding order).
+    connected : bool
+        The caller knows that the weighted pairs join every vertex into one
+        component (a connected mesh's edges are among them): ``solver="cg"``
+        then pins vertex 0 without finding the pair graph's components.
+        Checked: a vertex without a kept pair raises ``ValueError``.
 
     Returns
     -------
@@ -230,8 +235,13 @@ def sparse_smacof(pairs, delta, weights, X0, *, max_iter: int = 100, rtol: float
     if solver == "cg":
         if not op.device.is_warp:
             raise ValueError(f"solver='cg' needs a Warp device (cpu / cuda), got {op.device.name}; use 'factor'")
-        n_comp, labels = _graph_components(sp.csr_matrix((np.ones(len(csr.nbr), dtype=np.int8), csr.nbr, csr.offsets),
-                                                         shape=(n, n)), directed=False)
+        if connected:
+            if np.any(csr.wsum <= 0):
+                raise ValueError("connected=True, but some vertex has no pair of positive weight")
+            n_comp, labels = 1, np.zeros(n, dtype=np.int32)
+        else:
+            n_comp, labels = _graph_components(sp.csr_matrix((np.ones(len(csr.nbr), dtype=np.int8), csr.nbr,
+                                                              csr.offsets), shape=(n, n)), directed=False)
         first = np.unique(labels, return_index=True)[1]
         pinned = np.zeros(n, dtype=bool)
         pinned[first] = True

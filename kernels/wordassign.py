@@ -73,27 +73,13 @@ def _transpose_kernel(X: wp.array2d(dtype=wp.uint8), XT: wp.array2d(dtype=wp.vec
 @wp.func
 def _take(best: wp.vec4, arg: wp.vec4i, acc: wp.vec4, word: int):
     # per descriptor lane: keep acc and word where acc is strictly smaller
-    b0 = best[0]
-    b1 = best[1]
-    b2 = best[2]
-    b3 = best[3]
-    a0 = arg[0]
-    a1 = arg[1]
-    a2 = arg[2]
-    a3 = arg[3]
-    if acc[0] < b0:
-        b0 = acc[0]
-        a0 = word
-    if acc[1] < b1:
-        b1 = acc[1]
-        a1 = word
-    if acc[2] < b2:
-        b2 = acc[2]
-        a2 = word
-    if acc[3] < b3:
-        b3 = acc[3]
-        a3 = word
-    return wp.vec4(b0, b1, b2, b3), wp.vec4i(a0, a1, a2, a3)
+    b = best
+    a = arg
+    for i in range(4):
+        if acc[i] < b[i]:
+            b[i] = acc[i]
+            a[i] = word
+    return b, a
 
 
 @wp.kernel

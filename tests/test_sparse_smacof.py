@@ -146,6 +146,14 @@ def test_device_cg_to_tolerance_takes_the_factorisation_steps(device):
     assert short.n_iter <= exact.n_iter and short.stress >= cg.stress * (1 - 1e-6)
     with pytest.raises(ValueError, match="even"):
         sparse_smacof(P, delta, w, V, solver="cg", cg_iters=5, device=device)
+    # the caller's word that the pairs are connected skips finding the components: the same run
+    told = sparse_smacof(P, delta, w, V, solver="cg", device=device, connected=True)
+    np.testing.assert_array_equal(told.X, cg.X)
+    assert told.history == cg.history
+    lone = np.flatnonzero(np.bincount(P.ravel(), minlength=len(V)) > 0)[-1]
+    keep = (P != lone).all(axis=1)
+    with pytest.raises(ValueError, match="connected=True"):
+        sparse_smacof(P[keep], delta[keep], w[keep], V, solver="cg", device=device, connected=True)
 
 
 def test_exact_configuration_is_a_fixed_point(device, rng):

@@ -153,7 +153,9 @@ def _component_form(V, F, topo, *, beta, normalised, seed, max_iter, rtol, solve
     pairs, delta, w = euclidean_pairs(V, F, idx, normalise_factor(phi), beta=beta, normalised=normalised,
                                       topology=topo)
     t3 = time.perf_counter()
-    res = sparse_smacof(pairs, delta, w, V, max_iter=max_iter, rtol=rtol, solver=solver, device=device, tuning=tuning)
+    # one mesh component: its edges join every vertex of it
+    res = sparse_smacof(pairs, delta, w, V, max_iter=max_iter, rtol=rtol, solver=solver, device=device, tuning=tuning,
+                        connected=True)
     stats.append({"n": len(V), "features": len(idx), "pairs": len(pairs), "n_iter": res.n_iter,
                   "stress": res.stress, "solver": res.solver,
                   "seconds": {"topology": topology_seconds, "conformal_factor": t2 - t1, "features": t3 - t2,
