@@ -156,6 +156,8 @@ class EdgeTopology:
         used = np.bincount(self.faces.ravel(), minlength=n) > 0
         if not used.any():
             return 0, np.full(n, -1, dtype=np.int64)
+        if count == 1 and used.all():
+            return 1, np.zeros(n, dtype=np.int64)  # the usual case: nothing to renumber
         # renumber the components that hold a used vertex densely, in order of their lowest vertex
         first = np.full(count, n, dtype=np.int64)
         np.minimum.at(first, raw[used], np.flatnonzero(used))
