@@ -442,3 +442,15 @@ def test_generation_in_processes_gives_the_same_meshes(tmp_path):
         np.testing.assert_array_equal(a.V, b.V)
     with pytest.raises(ValueError, match="jobs"):
         S.generate(n_classes=1, n_subjects=1, n_vertices=400, cache=False, jobs=0)
+
+
+def test_generation_in_processes_from_an_unguarded_script_says_why(tmp_path):
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text("from canonforms.retrieval.synthetic import generate_humans\n"
+                      "generate_humans(n_subjects=1, n_poses=2, n_vertices=400, cache=False, jobs=2)\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode != 0
+    assert "__main__" in proc.stderr and "jobs=1" in proc.stderr, proc.stderr[-2000:]

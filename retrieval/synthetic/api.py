@@ -344,14 +344,22 @@ def _generate_all(params: list, *, cache: bool, cache_dir, jobs: int, progress: 
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
+        from concurrent.futures.process import BrokenProcessPool
+
         workers = min(jobs, len(todo))
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
-            results = ex.map(_arrays_task, [(params[i], cache, cache_dir) for i in todo],
-                             chunksize=max(1, len(todo) // (4 * workers)))
-            for i, got in zip(todo, results):
-                arrays[i] = got
-                if bar is not None:
-                    bar.update()
+        try:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+                results = ex.map(_arrays_task, [(params[i], cache, cache_dir) for i in todo],
+                                 chunksize=max(1, len(todo) // (4 * workers)))
+                for i, got in zip(todo, results):
+                    arrays[i] = got
+                    if bar is not None:
+                        bar.update()
+        except BrokenProcessPool as exc:
+            raise RuntimeError(
+                f"generating {desc} in {workers} processes failed: a worker died. jobs > 1 spawns"
+                " processes, so a script must call this under `if __name__ == \"__main__\":`;"
+                " or pass jobs=1") from exc
     out = []
     for i, p in enumerate(params):
         if arrays[i] is None:
