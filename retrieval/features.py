@@ -445,16 +445,28 @@ class Codebook:
             word is ``j`` (raw counts, not normalised: the view distance
             divides by the larger total).
         """
-        views = [np.asarray(d) for d in descriptors_per_view]
-        for i, v in enumerate(views):
-            if v.size and (v.ndim != 2 or v.shape[1] != _DESCRIPTOR_DIM):
-                raise ValueError(f"view {i} descriptors must be (n, {_DESCRIPTOR_DIM}), got {v.shape}")
-        sizes = np.array([v.shape[0] if v.size else 0 for v in views], dtype=np.int64)
-        H = np.zeros((len(views), self.n_words), np.float32)
-        if sizes.sum() == 0:
-            return H
-        words = self.assign(np.concatenate([v for v, n in zip(views, sizes) if n]), device=device)
-        return _counts(words, np.repeat(np.arange(len(views)), sizes), H.shape)
+        views = list(descriptors_per_view)
+        X, view_of = _stack_views(views)
+        shape = (len(views), self.n_words)
+        if X is None:
+            return np.zeros(shape, np.float32)
+        return _counts(self.assign(X, device=device), view_of, shape)
+
+
+def _stack_views(views):
+    """``(X, view_of)``: the checked views' descriptors stacked, and each row's view index.
+
+    ``X`` is None when no view has a descriptor.
+    """
+    views = [np.asarray(v) for v in views]
+    for i, v in enumerate(views):
+        if v.size and (v.ndim != 2 or v.shape[1] != _DESCRIPTOR_DIM):
+            raise ValueError(f"view {i} descriptors must be (n, {_DESCRIPTOR_DIM}), got {v.shape}")
+    sizes = np.array([v.shape[0] if v.size else 0 for v in views], dtype=np.int64)
+    view_of = np.repeat(np.arange(len(views)), sizes)
+    if sizes.sum() == 0:
+        return None, view_of
+    return np.concatenate([v for v, n in zip(views, sizes) if n]), view_of
 
 
 def _counts(words, view_of, shape) -> np.ndarray:
@@ -497,16 +509,9 @@ class ViewDescriptors:
         if len(V) > 1:
             raise ValueError(f"every shape needs the same number of views, got {sorted(V)}")
         self.shape = (len(feats), V.pop() if V else 0)
-        flat = [np.asarray(v) for views in feats for v in views]
-        for i, v in enumerate(flat):
-            if v.size and (v.ndim != 2 or v.shape[1] != _DESCRIPTOR_DIM):
-                raise ValueError(f"view {i} descriptors must be (n, {_DESCRIPTOR_DIM}), got {v.shape}")
-        sizes = np.array([v.shape[0] if v.size else 0 for v in flat], dtype=np.int64)
-        self._view_of = np.repeat(np.arange(len(flat)), sizes)
-        kept = [v for v, n in zip(flat, sizes) if n]
-        self._X = _as_descriptors(np.concatenate(kept)) if kept else np.zeros((0, _DESCRIPTOR_DIM), np.uint8)
+        self._X, self._view_of = _stack_views([v for views in feats for v in views])
         self._search = None
-        if quantises_on_device(device) and self._X.shape[0]:
+        if self._X is not None and quantises_on_device(device):
             from canonforms.kernels.wordassign import WordSearch
 
             self._search = WordSearch(self._X, device)
@@ -514,7 +519,7 @@ class ViewDescriptors:
     def histograms(self, codebook: "Codebook") -> np.ndarray:
         """``(N, V, K) float32`` word counts of every shape's views on ``codebook``."""
         shape = (*self.shape, codebook.n_words)
-        if self._X.shape[0] == 0:
+        if self._X is None:
             return np.zeros(shape, np.float32)
         words = codebook.assign(self._X) if self._search is None else self._search.nearest(codebook.words)
         return _counts(words, self._view_of, shape)
