@@ -343,7 +343,6 @@ def _generate_all(params: list, *, cache: bool, cache_dir, jobs: int, progress: 
     if jobs > 1 and len(todo) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
-
         from concurrent.futures.process import BrokenProcessPool
 
         workers = min(jobs, len(todo))
