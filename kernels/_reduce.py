@@ -16,7 +16,7 @@ from .device import warp
 
 wp = warp()
 
-__all__ = ["kahan_add"]
+__all__ = ["kahan_add", "block_total", "cg_launch_shape", "CG_BLOCKS"]
 
 
 @wp.func
@@ -26,3 +26,30 @@ def kahan_add(s: Any, c: Any, v: Any):
     t = s + y
     c2 = (t - s) - y
     return t, c2
+
+
+#: most blocks of a device-CG dot product (kernels.sparse_solve, kernels.sparse_smacof): their partial sums
+#: sit in a row of a ``(buffers, CG_BLOCKS)``-wide array and are added by one tile load and tree sum
+CG_BLOCKS = wp.constant(128)
+
+
+@wp.func
+def block_total(part: wp.array2d(dtype=Any), buf: int):
+    # the partial sums of row buf (blocks past the launch's count read as 0: the row is that long only),
+    # loaded by the whole block and added as a tree in a fixed order; every thread of the block gets the total
+    return wp.tile_extract(wp.tile_sum(wp.tile_load(part, shape=(1, CG_BLOCKS), offset=(buf, 0))), 0)
+
+
+def cg_launch_shape(n: int, gpu: bool) -> tuple[int, int]:
+    """``(threads a block, blocks)`` of a device-CG launch over ``n`` rows.
+
+    On a GPU the block is the smallest power of two in 128..1024 that keeps the
+    blocks within :data:`CG_BLOCKS` (each then walks its rows with a grid
+    stride past that); the Warp CPU runs one block of one thread.
+    """
+    if not gpu:
+        return 1, 1
+    B = 128
+    while B < 1024 and -(-n // B) > CG_BLOCKS:
+        B *= 2
+    return B, int(min(CG_BLOCKS, max(1, -(-n // B))))

@@ -21,27 +21,36 @@ class SparseSmacofTuning:
     Attributes
     ----------
     block_dim : int
-        Threads a block of the tiled reductions on CUDA (the Warp CPU runs
+        Threads a block of the stress reduction on CUDA (the Warp CPU runs
         blocks of one thread); work-group size of the OpenCL pass (``0``: the
         driver picks).
     max_reduce_blocks : int
-        Most blocks a reduction (stress, CG dot products) uses; their
-        partial sums are added in a fixed order.
+        Most blocks the stress reduction uses; their partial sums are
+        added in a fixed order.
     cuda_graph : bool
         On CUDA, record each chunk of ``cg_iters`` CG iterations of a step
         once as a CUDA graph (``wp.ScopedCapture``) and replay it: one
-        graph launch instead of about ``3 * cg_iters`` kernel launches.
+        graph launch instead of ``2 * cg_iters`` kernel launches.
         The same kernels on the same buffers: the result is unchanged.
         Ignored on the CPU.
+    cg_block_dim : int
+        Threads a block of the device CG's launches on CUDA; ``0`` (the
+        default): the smallest power of two from 128 to 1024 that keeps the
+        blocks within ``canonforms.kernels._reduce.CG_BLOCKS`` (128), as the
+        conformal factor's CG does.  The blocks' partial sums are added in a
+        fixed order either way.
     """
 
     block_dim: int = 256
     max_reduce_blocks: int = 256
     cuda_graph: bool = False
+    cg_block_dim: int = 0
 
     def __post_init__(self):
         if self.block_dim < 0 or (self.block_dim & (self.block_dim - 1)):
             raise ValueError(f"block_dim must be 0 or a power of two, got {self.block_dim}")
+        if self.cg_block_dim < 0 or (self.cg_block_dim & (self.cg_block_dim - 1)) or self.cg_block_dim > 1024:
+            raise ValueError(f"cg_block_dim must be 0 or a power of two up to 1024, got {self.cg_block_dim}")
         if self.max_reduce_blocks < 1:
             raise ValueError(f"max_reduce_blocks must be >= 1, got {self.max_reduce_blocks}")
 

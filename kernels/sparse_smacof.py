@@ -40,14 +40,16 @@ component of the pair graph (a translation of that component).  Two solvers:
   vertices kept at 0), a fixed number of iterations a step, so a whole run is
   a queue of launches with one small read-back a step (the stress), or --
   with ``cg_tol`` -- until the step's preconditioned residual has dropped by
-  ``cg_tol`` (one more read-back every ``cg_iters`` iterations).  Three
-  launches a CG iteration: ``Q = V P`` with the block sums of ``P . Q``; the
-  ``X, R, Z`` update with the block sums of ``R . Z`` (its step length read
-  from the sums of the launch before, double-buffered); the new direction.
-  Each thread adds the few block sums itself (fixed order: deterministic),
-  so no reduction launch sits between them.  A step's launches are recorded
-  once (arguments packed once) and replayed.  Any
-  number of CG iterations started at ``X`` lowers the majorising quadratic
+  ``cg_tol`` (one more read-back every ``cg_iters`` iterations).  Two
+  launches a CG iteration, as in :mod:`canonforms.kernels.sparse_solve`:
+  the new direction ``P = Z + beta P_old`` with ``Q = V P`` and the block
+  sums of ``P . Q`` (each thread forms its neighbours' ``P_j`` from ``Z_j``
+  and ``P_old_j``, the directions alternating between two buffers); the
+  ``X, R, Z`` update with the block sums of ``R . Z`` (double-buffered).
+  Each block adds the block sums it needs by one tile load and a tree sum
+  (fixed order: deterministic), so no reduction launch sits between them.
+  A step's launches are recorded once (arguments packed once) and
+  replayed.  Any number of CG iterations started at ``X`` lowers the majorising quadratic
   ``tr(Y^T V Y) - 2 tr(Y^T B(X) X)`` (CG minimises it over a growing Krylov
   space containing the start), so the stress still never increases: an
   inexact majorisation step.
@@ -61,6 +63,7 @@ import functools
 
 import numpy as np
 
+from ._reduce import CG_BLOCKS, block_total, cg_launch_shape
 from .device import opencl_context, opencl_program, resolve_device, warp
 from .sparse_pairs import SPARSE_SMACOF_DEFAULT, PairCSR, SparseSmacofTuning, check_points
 
@@ -68,10 +71,6 @@ wp = warp()
 wp.set_module_options({"enable_backward": False})
 
 __all__ = ["SparseSmacofTuning", "SPARSE_SMACOF_DEFAULT", "PairCSR", "SparseGuttmanOperator"]
-
-#: most blocks of a CG dot product on CUDA (each thread of the next launch adds their sums)
-_CG_BLOCKS = 64
-
 
 # ----------------------------------------------------------------------------- kernels
 
@@ -123,15 +122,6 @@ def _lap_row(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w
 
 
 @wp.func
-def _block_total(part: wp.array(dtype=wp.vec3d), buf: int, nb: int):
-    # the nb block sums of buffer buf, added in a fixed order
-    s = wp.vec3d(0.0)
-    for k in range(nb):
-        s += part[buf * nb + k]
-    return s
-
-
-@wp.func
 def _ratio(a: wp.vec3d, b: wp.vec3d):
     # a / b column-wise, 0 where b is 0 (a converged column)
     out = wp.vec3(0.0)
@@ -145,11 +135,12 @@ def _ratio(a: wp.vec3d, b: wp.vec3d):
 def _cg_start(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
               wsum: wp.array(dtype=wp.float32), pinned: wp.array(dtype=wp.int32), rhs: wp.array(dtype=wp.vec3),
               X: wp.array(dtype=wp.vec3), R: wp.array(dtype=wp.vec3), Z: wp.array(dtype=wp.vec3),
-              P: wp.array(dtype=wp.vec3), rz: wp.array(dtype=wp.vec3d)):
-    # R = rhs - V X, Z = P = R / diag(V) (pinned rows 0 throughout); block sums of r . z into buffer 0
+              Pold: wp.array(dtype=wp.vec3), rz: wp.array2d(dtype=wp.vec3d)):
+    # R = rhs - V X, Z = R / diag(V) (pinned rows 0 throughout), P_old = 0 (the first direction is Z whatever
+    # beta); block sums of r . z into both rows (the first beta is then 1, finite)
     blk, lane = wp.tid()
     n = X.shape[0]
-    nb = rz.shape[0] // 2
+    nb = rz.shape[1]
     B = wp.block_dim()
     s = wp.vec3d(0.0)
     i = blk * B + lane
@@ -160,47 +151,57 @@ def _cg_start(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), 
         z = r / wsum[i]
         R[i] = r
         Z[i] = z
-        P[i] = z
+        Pold[i] = wp.vec3(0.0)
         s += wp.vec3d(wp.cw_mul(r, z))
         i += nb * B
     t = wp.tile_sum(wp.tile(s, preserve_type=True))
     if lane == 0:
-        rz[blk] = wp.tile_extract(t, 0)
+        v = wp.tile_extract(t, 0)
+        rz[0, blk] = v
+        rz[1, blk] = v
 
 
 @wp.kernel
 def _cg_apply(offsets: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32), w: wp.array(dtype=wp.float32),
-              wsum: wp.array(dtype=wp.float32), pinned: wp.array(dtype=wp.int32), P: wp.array(dtype=wp.vec3),
-              Q: wp.array(dtype=wp.vec3), pq: wp.array(dtype=wp.vec3d)):
-    # Q = V P (pinned rows 0); block sums of p . q
+              wsum: wp.array(dtype=wp.float32), pinned: wp.array(dtype=wp.int32), Z: wp.array(dtype=wp.vec3),
+              Pold: wp.array(dtype=wp.vec3), P: wp.array(dtype=wp.vec3), Q: wp.array(dtype=wp.vec3),
+              pq: wp.array2d(dtype=wp.vec3d), rz: wp.array2d(dtype=wp.vec3d), latest: int):
+    # P = Z + beta P_old and Q = V P (pinned rows 0), every neighbour's P_j formed here from Z_j and P_old_j
+    # (P_old is the other buffer: no thread overwrites what another reads); block sums of p . q
     blk, lane = wp.tid()
-    n = P.shape[0]
-    nb = pq.shape[0]
+    n = Z.shape[0]
+    nb = pq.shape[1]
     B = wp.block_dim()
+    beta = _ratio(block_total(rz, latest), block_total(rz, 1 - latest))
     s = wp.vec3d(0.0)
     i = blk * B + lane
     while i < n:
+        p = Z[i] + wp.cw_mul(beta, Pold[i])
         q = wp.vec3(0.0)
         if pinned[i] == 0:
-            q = _lap_row(offsets, nbr, w, wsum[i], P, i)
+            q = wsum[i] * p
+            for k in range(offsets[i], offsets[i + 1]):
+                j = nbr[k]
+                q -= w[k] * (Z[j] + wp.cw_mul(beta, Pold[j]))
+        P[i] = p
         Q[i] = q
-        s += wp.vec3d(wp.cw_mul(P[i], q))
+        s += wp.vec3d(wp.cw_mul(p, q))
         i += nb * B
     t = wp.tile_sum(wp.tile(s, preserve_type=True))
     if lane == 0:
-        pq[blk] = wp.tile_extract(t, 0)
+        pq[0, blk] = wp.tile_extract(t, 0)
 
 
 @wp.kernel
-def _cg_update(pq: wp.array(dtype=wp.vec3d), rz: wp.array(dtype=wp.vec3d), old: int,
+def _cg_update(pq: wp.array2d(dtype=wp.vec3d), rz: wp.array2d(dtype=wp.vec3d), old: int,
                wsum: wp.array(dtype=wp.float32), P: wp.array(dtype=wp.vec3), Q: wp.array(dtype=wp.vec3),
                X: wp.array(dtype=wp.vec3), R: wp.array(dtype=wp.vec3), Z: wp.array(dtype=wp.vec3)):
-    # alpha = (r . z) / (p . q); X += alpha P, R -= alpha Q, Z = R / diag; block sums of r . z into buffer 1 - old
+    # alpha = (r . z) / (p . q); X += alpha P, R -= alpha Q, Z = R / diag; block sums of r . z into row 1 - old
     blk, lane = wp.tid()
     n = P.shape[0]
-    nb = pq.shape[0]
+    nb = pq.shape[1]
     B = wp.block_dim()
-    alpha = _ratio(_block_total(rz, old, nb), _block_total(pq, 0, nb))
+    alpha = _ratio(block_total(rz, old), block_total(pq, 0))
     s = wp.vec3d(0.0)
     i = blk * B + lane
     while i < n:
@@ -213,16 +214,7 @@ def _cg_update(pq: wp.array(dtype=wp.vec3d), rz: wp.array(dtype=wp.vec3d), old: 
         i += nb * B
     t = wp.tile_sum(wp.tile(s, preserve_type=True))
     if lane == 0:
-        rz[(1 - old) * nb + blk] = wp.tile_extract(t, 0)
-
-
-@wp.kernel
-def _cg_direction(rz: wp.array(dtype=wp.vec3d), latest: int, Z: wp.array(dtype=wp.vec3), P: wp.array(dtype=wp.vec3)):
-    # P = Z + beta P, beta = (r . z)_latest / (r . z)_previous
-    i = wp.tid()
-    nb = rz.shape[0] // 2
-    beta = _ratio(_block_total(rz, latest, nb), _block_total(rz, 1 - latest, nb))
-    P[i] = Z[i] + wp.cw_mul(beta, P[i])
+        rz[1 - old, blk] = wp.tile_extract(t, 0)
 
 
 # ----------------------------------------------------------------------------- host side
@@ -373,42 +365,33 @@ class SparseGuttmanOperator:
             raise ValueError("a vertex with no weighted pair must be pinned (it is its own component)")
         wsum = wp.array(np.where(pinned, 1.0, self.csr.wsum).astype(np.float32), dtype=wp.float32, device=d)
         pin = wp.array(pinned.astype(np.int32), dtype=wp.int32, device=d)
-        R, Z, P, Q = (wp.zeros(n, dtype=wp.vec3, device=d) for _ in range(4))
-        # every thread of a CG step adds the nb block sums itself: few blocks (one on the CPU, which runs one
-        # thread at a time anyway)
-        nb = min(self._nb, _CG_BLOCKS) if self._B > 1 else 1
-        pq = wp.zeros(nb, dtype=wp.vec3d, device=d)
-        rz = wp.zeros(2 * nb, dtype=wp.vec3d, device=d)
+        R, Z, Q = (wp.zeros(n, dtype=wp.vec3, device=d) for _ in range(3))
+        P = [wp.zeros(n, dtype=wp.vec3, device=d) for _ in range(2)]  # iteration k writes P[k % 2], reads the other
+        B, nb = cg_launch_shape(n, self._B > 1)
+        if self.tuning.cg_block_dim and self._B > 1:
+            B = self.tuning.cg_block_dim
+            nb = int(min(CG_BLOCKS, max(1, -(-n // B))))
+        pq = wp.zeros((1, nb), dtype=wp.vec3d, device=d)
+        rz = wp.zeros((2, nb), dtype=wp.vec3d, device=d)
         self._X.assign(wp.array(X32, dtype=wp.vec3, device=d))
         g = [self._off, self._nbr, self._w, wsum, pin]
-        B = self._B
 
         # the launches of one SMACOF step, their arguments packed once and replayed every step
         kw = {"block_dim": B, "device": d, "record_cmd": True}
-        start = wp.launch_tiled(_cg_start, dim=[nb], inputs=g + [self._BX, self._X, R, Z, P, rz], **kw)
+        start = wp.launch_tiled(_cg_start, dim=[nb], inputs=g + [self._BX, self._X, R, Z, P[1], rz], **kw)
 
-        def direction(latest):
-            return wp.launch(_cg_direction, dim=n, inputs=[rz, latest, Z, P], device=d, record_cmd=True)
-
-        def chunk():
-            # cg_iters iterations: apply, update, and a new direction between two of them
-            cmds = []
-            for k in range(cg_iters):
-                old = k % 2
-                if k:
-                    cmds.append(direction(old))
-                cmds.append(wp.launch_tiled(_cg_apply, dim=[nb], inputs=g + [P, Q, pq], **kw))
-                cmds.append(wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, old, wsum, P, Q, self._X, R, Z],
-                                            **kw))
-            return cmds
-
-        first = chunk()
-        # with cg_tol: cg_iters further iterations continuing the same CG (a direction from where it stopped;
-        # cg_iters is even, so the double-buffered sums are where the first chunk left them)
-        more = [direction(0)] + chunk() if cg_tol is not None else []
+        # a chunk of cg_iters iterations, each the new direction with its product, then the update; with cg_tol,
+        # further chunks replay the same launches and continue the same CG (cg_iters is even, so the buffers'
+        # parity is where the chunk before left it)
+        cmds = []
+        for k in range(cg_iters):
+            par = k % 2
+            cmds.append(wp.launch_tiled(_cg_apply, dim=[nb], inputs=g + [Z, P[1 - par], P[par], Q, pq, rz, par], **kw))
+            cmds.append(wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, par, wsum, P[par], Q, self._X, R, Z],
+                                        **kw))
 
         def rz_sum(buf):
-            return np.sum(rz.numpy()[buf * nb:(buf + 1) * nb], axis=0)
+            return np.sum(rz.numpy()[buf], axis=0)
         passes = [wp.launch(_guttman_pairs, dim=n, device=d, record_cmd=True,
                             inputs=[self._off, self._nbr, self._delta, self._w, self._X, self._BX, self._stress]),
                   wp.launch_tiled(_sum_partials, dim=[self._nb], inputs=[self._stress, self._partial],
@@ -439,14 +422,14 @@ class SparseGuttmanOperator:
             if it == max_iter or s <= 0.0 or (it > 0 and history[-2] / s - 1.0 < rtol):
                 break
             if cg_tol is None:
-                replay("step", [start] + first)
+                replay("step", [start] + cmds)
                 continue
             # iterate until the preconditioned residual r . z of every column has dropped by cg_tol^2
             start.launch()
             rz0 = rz_sum(0)
-            replay("first", first)
+            replay("chunk", cmds)
             done = cg_iters
             while done < cg_max and not np.all(rz_sum(0) <= cg_tol * cg_tol * rz0):
-                replay("more", more)
+                replay("chunk", cmds)
                 done += cg_iters
         return self._X.numpy().astype(np.float64), history

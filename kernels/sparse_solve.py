@@ -21,20 +21,29 @@ sparse LU's to about ``rtol`` relative to its range.
 
 Kernels
 -------
-Three launches an iteration, each one thread a row:
+Two launches an iteration, each thread walking rows with a grid stride:
 
-1. ``q = A p`` (one thread walks its CSR row) and the block sums of ``p . q``;
+1. ``p = z + beta p_old`` and ``q = A p`` with the block sums of ``p . q``;
+   ``beta`` is the ratio of the last two ``r . z``.  A row's product needs
+   its neighbours' new ``p_j``, which other blocks write in the same launch,
+   so each thread forms them itself from ``z_j`` and ``p_old_j`` (the
+   directions alternate between two buffers: no thread overwrites what
+   another reads).  This is the textbook iteration, not a recurrence for
+   ``q``: the same numbers up to rounding order, one launch fewer;
 2. ``x += alpha p``, ``r -= alpha q``, ``z = r / diag(A)`` and the block sums
-   of ``r . z`` and ``r . r``, with ``alpha = (r . z) / (p . q)`` read from
-   the block sums of steps 1 and 2 of the previous iteration;
-3. ``p = z + beta p``, ``beta`` the ratio of the new and the old ``r . z``.
+   of ``r . z`` and ``r . r``, ``alpha = (r . z) / (p . q)``.
 
-Each thread adds the (at most ``max_blocks``) block sums itself in a fixed
-order, so there is no separate reduction launch and no atomic; the ``r . z``
-sums are double-buffered so that step 2 never overwrites what it reads.  On
-CUDA the ``check_every`` iterations between two checks are captured once as
-a CUDA graph and replayed.  Everything is float64 on the device; the result
-is deterministic on a given device.
+The start launch sets ``r = b - A x``, ``z = r / diag(A)`` and ``p_old = 0``
+(so the first direction is ``z``).  The ``r . z`` block sums are
+double-buffered so that a launch never overwrites what it reads.  Each block
+adds the (at most :data:`~canonforms.kernels._reduce.CG_BLOCKS`) block sums
+it needs by one cooperative tile load and a tree sum in a fixed order, so
+there is no separate reduction launch and no atomic.  On CUDA the block size
+is the smallest power of two from 128 to 1024 that keeps the blocks within
+that count (:func:`~canonforms.kernels._reduce.cg_launch_shape`), and the
+``check_every`` iterations between two checks are captured once as a CUDA
+graph and replayed.  Everything is float64 on the device; the result is
+deterministic on a given device.
 """
 
 from __future__ import annotations
@@ -44,17 +53,13 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from ._reduce import block_total, cg_launch_shape
 from .device import resolve_device, warp
 
 wp = warp()
 wp.set_module_options({"enable_backward": False})
 
 __all__ = ["CgResult", "DeviceSystem", "spd_cg"]
-
-#: most blocks of a block-sum (every thread of the next step adds this many partial sums)
-_MAX_BLOCKS = 128
-_BLOCK = 256
-
 
 @wp.func
 def _row(off: wp.array(dtype=wp.int32), col: wp.array(dtype=wp.int32), val: wp.array(dtype=wp.float64),
@@ -68,56 +73,51 @@ def _row(off: wp.array(dtype=wp.int32), col: wp.array(dtype=wp.int32), val: wp.a
 
 @wp.kernel
 def _cg_apply(off: wp.array(dtype=wp.int32), col: wp.array(dtype=wp.int32), val: wp.array(dtype=wp.float64),
-              diag: wp.array(dtype=wp.float64), P: wp.array(dtype=wp.float64), Q: wp.array(dtype=wp.float64),
-              part: wp.array(dtype=wp.float64)):
-    # q = A p over a grid-stride loop; the block's share of p . q
+              diag: wp.array(dtype=wp.float64), Z: wp.array(dtype=wp.float64), Pold: wp.array(dtype=wp.float64),
+              P: wp.array(dtype=wp.float64), Q: wp.array(dtype=wp.float64), pq: wp.array2d(dtype=wp.float64),
+              rz: wp.array2d(dtype=wp.vec2d), latest: int):
+    # p = z + beta p_old and q = A p, every neighbour's p_j formed from z_j and p_old_j here (p_old is the other
+    # buffer, so no thread overwrites what another reads); the block's share of p . q
     blk, lane = wp.tid()
-    n = P.shape[0]
-    nb = part.shape[0]
+    n = Z.shape[0]
+    nb = pq.shape[1]
     B = wp.block_dim()
+    num = block_total(rz, latest)[0]
+    den = block_total(rz, 1 - latest)[0]
+    beta = wp.float64(0.0)
+    if den > wp.float64(0.0):
+        beta = num / den
     s = wp.float64(0.0)
     i = blk * B + lane
     while i < n:
-        q = _row(off, col, val, diag, P, i)
+        p = Z[i] + beta * Pold[i]
+        q = diag[i] * p
+        for k in range(off[i], off[i + 1]):
+            j = col[k]
+            q += val[k] * (Z[j] + beta * Pold[j])
+        P[i] = p
         Q[i] = q
-        s += P[i] * q
+        s += p * q
         i += nb * B
     t = wp.tile_sum(wp.tile(s))
     if lane == 0:
-        part[blk] = wp.tile_extract(t, 0)
-
-
-@wp.func
-def _sum_pq(part: wp.array(dtype=wp.float64)):
-    s = wp.float64(0.0)
-    for k in range(part.shape[0]):
-        s += part[k]
-    return s
-
-
-@wp.func
-def _sum_rz(part: wp.array(dtype=wp.vec2d), buf: int):
-    # r . z of buffer buf (blocks buf*nb .. buf*nb + nb - 1)
-    nb = part.shape[0] // 2
-    s = wp.float64(0.0)
-    for k in range(nb):
-        s += part[buf * nb + k][0]
-    return s
+        pq[0, blk] = wp.tile_extract(t, 0)
 
 
 @wp.kernel
-def _cg_update(pq: wp.array(dtype=wp.float64), rz: wp.array(dtype=wp.vec2d), old: int,
+def _cg_update(pq: wp.array2d(dtype=wp.float64), rz: wp.array2d(dtype=wp.vec2d), old: int,
                diag: wp.array(dtype=wp.float64), P: wp.array(dtype=wp.float64), Q: wp.array(dtype=wp.float64),
                X: wp.array(dtype=wp.float64), R: wp.array(dtype=wp.float64), Z: wp.array(dtype=wp.float64)):
-    # x += alpha p, r -= alpha q, z = r / diag; the block's share of (r . z, r . r) into buffer 1 - old
+    # alpha = (r . z) / (p . q); x += alpha p, r -= alpha q, z = r / diag; the block's (r . z, r . r) into row 1 - old
     blk, lane = wp.tid()
     n = P.shape[0]
-    nb = rz.shape[0] // 2
+    nb = pq.shape[1]
     B = wp.block_dim()
-    den = _sum_pq(pq)
+    num = block_total(rz, old)[0]
+    den = block_total(pq, 0)
     alpha = wp.float64(0.0)
     if den > wp.float64(0.0):
-        alpha = _sum_rz(rz, old) / den
+        alpha = num / den
     s = wp.vec2d(wp.float64(0.0), wp.float64(0.0))
     i = blk * B + lane
     while i < n:
@@ -130,30 +130,19 @@ def _cg_update(pq: wp.array(dtype=wp.float64), rz: wp.array(dtype=wp.vec2d), old
         i += nb * B
     t = wp.tile_sum(wp.tile(s, preserve_type=True))
     if lane == 0:
-        rz[(1 - old) * nb + blk] = wp.tile_extract(t, 0)
-
-
-@wp.kernel
-def _cg_direction(rz: wp.array(dtype=wp.vec2d), latest: int, Z: wp.array(dtype=wp.float64),
-                  P: wp.array(dtype=wp.float64)):
-    # p = z + beta p, beta = (r . z)_new / (r . z)_old
-    i = wp.tid()
-    den = _sum_rz(rz, 1 - latest)
-    beta = wp.float64(0.0)
-    if den > wp.float64(0.0):
-        beta = _sum_rz(rz, latest) / den
-    P[i] = Z[i] + beta * P[i]
+        rz[1 - old, blk] = wp.tile_extract(t, 0)
 
 
 @wp.kernel
 def _cg_start(off: wp.array(dtype=wp.int32), col: wp.array(dtype=wp.int32), val: wp.array(dtype=wp.float64),
               diag: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.float64), X: wp.array(dtype=wp.float64),
-              R: wp.array(dtype=wp.float64), Z: wp.array(dtype=wp.float64), P: wp.array(dtype=wp.float64),
-              rz: wp.array(dtype=wp.vec2d)):
-    # r = b - A x, z = p = r / diag; the block's share of (r . z, r . r) into buffer 0
+              R: wp.array(dtype=wp.float64), Z: wp.array(dtype=wp.float64), Pold: wp.array(dtype=wp.float64),
+              rz: wp.array2d(dtype=wp.vec2d)):
+    # r = b - A x, z = r / diag, p_old = 0 (the first direction is z whatever beta); the block's (r . z, r . r)
+    # into both rows (so the first beta is 1, finite)
     blk, lane = wp.tid()
     n = X.shape[0]
-    nb = rz.shape[0] // 2
+    nb = rz.shape[1]
     B = wp.block_dim()
     s = wp.vec2d(wp.float64(0.0), wp.float64(0.0))
     i = blk * B + lane
@@ -162,12 +151,14 @@ def _cg_start(off: wp.array(dtype=wp.int32), col: wp.array(dtype=wp.int32), val:
         z = r / diag[i]
         R[i] = r
         Z[i] = z
-        P[i] = z
+        Pold[i] = wp.float64(0.0)
         s += wp.vec2d(r * z, r * r)
         i += nb * B
     t = wp.tile_sum(wp.tile(s, preserve_type=True))
     if lane == 0:
-        rz[blk] = wp.tile_extract(t, 0)
+        v = wp.tile_extract(t, 0)
+        rz[0, blk] = v
+        rz[1, blk] = v
 
 
 @dataclass(frozen=True)
@@ -261,31 +252,29 @@ class DeviceSystem:
         """
         d, n = self.device, self.n
         gpu = not wp.get_device(d).is_cpu
-        # the Warp CPU runs one thread at a time: one block of one thread, no partial sums to add
-        B = _BLOCK if gpu else 1
-        nb = int(min(_MAX_BLOCKS, -(-n // B))) if gpu else 1
+        B, nb = cg_launch_shape(n, gpu)
         f64 = wp.float64
-        R, Z, P, Q = (wp.zeros(n, dtype=f64, device=d) for _ in range(4))
-        pq = wp.zeros(nb, dtype=f64, device=d)
-        rz = wp.zeros(2 * nb, dtype=wp.vec2d, device=d)
+        R, Z, Q = (wp.zeros(n, dtype=f64, device=d) for _ in range(3))
+        P = [wp.zeros(n, dtype=f64, device=d) for _ in range(2)]  # iteration k writes P[k % 2], reads the other
+        pq = wp.zeros((1, nb), dtype=f64, device=d)
+        rz = wp.zeros((2, nb), dtype=wp.vec2d, device=d)
         A = [self.offsets, self.columns, self.values, self.diag]
 
         def rnorm(buf):
-            return float(np.sqrt(abs(np.sum(rz.numpy()[buf * nb:(buf + 1) * nb, 1]))))
+            return float(np.sqrt(abs(np.sum(rz.numpy()[buf, :, 1]))))
 
-        # the three launches of an iteration for either parity, arguments packed once
+        # the two launches of an iteration for either parity, arguments packed once
         kw = {"block_dim": B, "device": d, "record_cmd": True}
-        cmds = [[wp.launch_tiled(_cg_apply, dim=[nb], inputs=A + [P, Q, pq], **kw),
-                 wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, old, self.diag, P, Q, x, R, Z], **kw),
-                 wp.launch(_cg_direction, dim=n, inputs=[rz, 1 - old, Z, P], device=d, record_cmd=True)]
-                for old in (0, 1)]
+        cmds = [[wp.launch_tiled(_cg_apply, dim=[nb], inputs=A + [Z, P[1 - k], P[k], Q, pq, rz, k], **kw),
+                 wp.launch_tiled(_cg_update, dim=[nb], inputs=[pq, rz, k, self.diag, P[k], Q, x, R, Z], **kw)]
+                for k in (0, 1)]
 
         def iterations(k0, count):
             for k in range(k0, k0 + count):
                 for c in cmds[k % 2]:
                     c.launch()
 
-        start = wp.launch_tiled(_cg_start, dim=[nb], inputs=A + [b, x, R, Z, P, rz], **kw)
+        start = wp.launch_tiled(_cg_start, dim=[nb], inputs=A + [b, x, R, Z, P[1], rz], **kw)
         start.launch()
         tol = rtol * bnorm
         done = 0
