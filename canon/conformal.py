@@ -68,6 +68,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components as _graph_components
 
+from ..kernels._order import stable_order
 from .mesh import as_mesh_arrays, unique_edges
 from .operators import symmetric_factor
 from .tolerances import TOL
@@ -117,7 +118,8 @@ class EdgeTopology:
         How many face corners see each edge (1: a boundary edge).
     edge_corners : (sum edge_faces,) int64
         The corners (``3 f + k``) opposite each edge, grouped by edge in edge
-        order (edge ``e``'s corners start at ``cumsum(edge_faces)[e - 1]``).
+        order, ascending within an edge (edge ``e``'s corners start at
+        ``cumsum(edge_faces)[e - 1]``).
     """
 
     n: int
@@ -129,11 +131,11 @@ class EdgeTopology:
 
     @cached_property
     def vertex_corners(self) -> tuple[np.ndarray, np.ndarray]:
-        """The corners at each vertex: ``(offsets (n + 1,), corners)`` (``3 f + k``, grouped by vertex)."""
+        """The corners at each vertex: ``(offsets (n + 1,), corners)`` (``3 f + k``, grouped by vertex, ascending)."""
         flat = self.faces.ravel()
         offsets = np.zeros(self.n + 1, dtype=np.int64)
         np.cumsum(np.bincount(flat, minlength=self.n), out=offsets[1:])
-        return offsets, np.argsort(flat)
+        return offsets, stable_order(flat, self.n)[0]
 
     @cached_property
     def boundary(self) -> np.ndarray:
@@ -182,7 +184,7 @@ class EdgeTopology:
         E = self.edges
         e = len(E)
         src, dst = np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]]
-        order = np.argsort(src, kind="stable")  # the edges are sorted: two sorted runs
+        order = stable_order(src, self.n)[0]
         offsets = np.zeros(self.n + 1, dtype=np.int64)
         np.cumsum(np.bincount(src, minlength=self.n), out=offsets[1:])
         return offsets, dst[order], order % max(e, 1)
@@ -193,13 +195,20 @@ def edge_topology(F, n: int) -> EdgeTopology:
     F = np.asarray(F, dtype=np.int64)
     n = int(n)
     m = len(F)
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise ValueError(f"F must be (m, 3), got shape {F.shape}")
+    if m and (F.min() < 0 or F.max() >= n):
+        raise ValueError(f"F indexes outside [0, {n})")
     # the edge opposite corner k joins F[:, k+1] and F[:, k+2]
     a, b = F[:, [1, 2, 0]].ravel(), F[:, [2, 0, 1]].ravel()
     lo, hi = np.minimum(a, b), np.maximum(a, b)
     key = lo * n + hi
     real = np.flatnonzero(lo != hi)
-    order = real[np.argsort(key[real])]
-    ks = key[order]
+    if len(real) == len(key):
+        order, ks = stable_order(key, n * n)
+    else:
+        o, ks = stable_order(key[real], n * n)
+        order = real[o]
     new = np.empty(ks.size, dtype=bool)
     if ks.size:
         new[0] = True

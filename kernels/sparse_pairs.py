@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._order import stable_order
+
 __all__ = ["SparseSmacofTuning", "SPARSE_SMACOF_DEFAULT", "PairCSR", "check_points"]
 
 
@@ -110,7 +112,7 @@ class PairCSR:
         self.pairs, self.pair_delta, self.pair_weight = P, dl, wt
         src = np.r_[P[:, 0], P[:, 1]]
         dst = np.r_[P[:, 1], P[:, 0]]
-        order = np.argsort(src, kind="stable")
+        order = stable_order(src, n)[0]
         self.nbr = dst[order].astype(np.int32)
         self.delta = np.r_[dl, dl][order]
         self.weight = np.r_[wt, wt][order]

@@ -18,6 +18,7 @@ from canonforms.canon.conformal import (
 from canonforms.canon.mesh import sorted_unique
 from canonforms.canon.operators import cotan_laplacian, cotangents, vertex_areas
 from canonforms.canon.validate import vertex_components
+from canonforms.kernels._order import stable_order
 from canonforms.canon.quality import unique_edges
 from meshes import SPIKE_TIPS, icosphere, spiked_sphere
 
@@ -176,6 +177,38 @@ def test_edge_topology_matches_the_separate_computations():
     offsets, nbr = topo.neighbours
     assert set(nbr[offsets[0]:offsets[1]].tolist()) == set(np.r_[topo.edges[topo.edges[:, 0] == 0, 1],
                                                                  topo.edges[topo.edges[:, 1] == 0, 0]].tolist())
+
+
+def test_edge_topology_orders_and_bad_faces():
+    V, F = spiked_sphere(2)
+    n = len(V)
+    topo = edge_topology(F, n)
+    # corners by vertex and by edge come grouped and ascending, the neighbours in edge order
+    offsets, corners = topo.vertex_corners
+    np.testing.assert_array_equal(corners, np.argsort(F.ravel(), kind="stable"))
+    np.testing.assert_array_equal(np.diff(offsets), np.bincount(F.ravel(), minlength=n))
+    eoff = np.r_[0, np.cumsum(topo.edge_faces)]
+    for e in range(0, len(topo.edges), 37):
+        c = topo.edge_corners[eoff[e]:eoff[e + 1]]
+        assert np.all(np.diff(c) > 0) and np.all(topo.corner_edge.ravel()[c] == e)
+    with pytest.raises(ValueError, match="outside"):
+        edge_topology(np.r_[F, [[0, 1, n]]], n)
+    with pytest.raises(ValueError, match="outside"):
+        edge_topology(np.r_[F, [[0, 1, -1]]], n)
+    with pytest.raises(ValueError, match=r"\(m, 3\)"):
+        edge_topology(F[:, :2], n)
+
+
+def test_stable_order_equals_the_stable_argsort(rng):
+    keys = rng.integers(0, 50, size=1000)  # many ties
+    for bound in (50, 1 << 61):           # the packed value sort, and the merge sort past 62 bits
+        order, sorted_keys = stable_order(keys, bound)
+        np.testing.assert_array_equal(order, np.argsort(keys, kind="stable"))
+        np.testing.assert_array_equal(sorted_keys, np.sort(keys))
+    order, sorted_keys = stable_order(np.zeros(0, dtype=np.int64), 1)
+    assert order.size == 0 and sorted_keys.size == 0
+    order, _ = stable_order([7], 8)
+    np.testing.assert_array_equal(order, [0])
 
 
 def test_one_pass_geometry_equals_the_operators():
