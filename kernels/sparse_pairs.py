@@ -101,24 +101,26 @@ class PairCSR:
             raise ValueError("delta or weights contain NaN/inf")
         if np.any(dl < 0) or np.any(wt < 0):
             raise ValueError("delta and weights must be >= 0")
-        P = P.astype(np.int64)
+        P = P.astype(np.int64, copy=False)
         if len(P) and (P.min() < 0 or P.max() >= n):
             raise ValueError(f"pair index out of range [0, {n})")
         if np.any(P[:, 0] == P[:, 1]):
             raise ValueError("a pair joins a vertex to itself")
         keep = wt > 0
-        P, dl, wt = P[keep], dl[keep], wt[keep]
+        if not keep.all():
+            P, dl, wt = P[keep], dl[keep], wt[keep]
         self.n = n
         self.pairs, self.pair_delta, self.pair_weight = P, dl, wt
-        src = np.r_[P[:, 0], P[:, 1]]
-        dst = np.r_[P[:, 1], P[:, 0]]
+        src = np.concatenate([P[:, 0], P[:, 1]])
+        dst = np.concatenate([P[:, 1], P[:, 0]])
         order = stable_order(src, n)[0]
         self.nbr = dst[order].astype(np.int32)
-        self.delta = np.r_[dl, dl][order]
-        self.weight = np.r_[wt, wt][order]
+        self.delta = np.concatenate([dl, dl])[order]
+        w2 = np.concatenate([wt, wt])
+        self.weight = w2[order]
         self.offsets = np.zeros(n + 1, dtype=np.int32)
         np.cumsum(np.bincount(src, minlength=n), out=self.offsets[1:])
-        self.wsum = np.bincount(src, weights=np.r_[wt, wt], minlength=n)
+        self.wsum = np.bincount(src, weights=w2, minlength=n)
 
 
 def check_points(X, n: int, name: str = "X") -> np.ndarray:

@@ -18,6 +18,8 @@
 #               (OLD_SITE / OLD_BENCH: the other tree's installed site and bench/ folder)
 #   rows_tests  the tests of the later rows, 3D spatial pyramids and their kernels on CUDA alone
 #   euclidean   bench_euclidean.py --device cuda --repeats 5 (all sizes and solvers, the conformal-factor peer)
+#   euclidean_probe  tools/probe_cg_blocks.py at 10k and 50k (the device CGs' block sizes, CUDA graphs)
+#               and tools/probe_euclidean_profile.py at 10k (stage split and cProfile of both rows)
 #   nonmetric   bench_smacof.py at 2k and 5k, every non-metric (form, isotonic) variant (host / device / parallel PAVA)
 #   skeleton spatial_pyramid
 #               bench_<name>.py --device cuda --quick (each under two minutes)
@@ -92,6 +94,11 @@ for s in "$@"; do
     euclidean)  # every size and solver, 5 repeats (issue 14's targets are medians)
            PYTHONPATH=$SITE timeout 240 python3 "$BENCH/bench_euclidean.py" --device cuda --repeats 5 --out "$OUT" 2>&1 \
              | tee "$OUT/$s.log" | tail -40 ;;
+    euclidean_probe)
+           PYTHONPATH=$SITE timeout 200 python3 tools/probe_cg_blocks.py 10000,50000 cuda:0 2>&1 \
+             | tee "$OUT/probe_cg_blocks.log" | grep -v "^Warp\|^   " | tail -40
+           PYTHONPATH=$SITE timeout 100 python3 tools/probe_euclidean_profile.py cuda 10000 10 > "$OUT/profile_10k.log" 2>&1
+           grep median "$OUT/profile_10k.log" ;;
     skeleton|spatial_pyramid)
            PYTHONPATH=$SITE timeout 120 python3 "$BENCH/bench_$s.py" --device cuda --quick 2>&1 \
              | tee "$OUT/$s.log" | tail -12 ;;
@@ -111,7 +118,7 @@ for s in "$@"; do
              --jobs ${JOBS:-8} --out "$OUT/bench_cuda" --no-progress ${BENCH_ARGS:-} > "$OUT/bench_cuda.log" 2>&1
            tail -30 "$OUT/bench_cuda.log" ;;
     *) echo "unknown section $s (tests tests_all rows_tests geodesics smacof cmbof compare euclidean nonmetric unfold"\
-            "skeleton constrained_lian spatial_pyramid fullres fullres_all bench)"; exit 2 ;;
+            "euclidean_probe skeleton constrained_lian spatial_pyramid fullres fullres_all bench)"; exit 2 ;;
   esac
 done
 ls -R "$OUT" | head -40

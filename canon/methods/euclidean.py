@@ -127,7 +127,8 @@ def euclidean_pairs(V, F, features, phi_normalised, *, beta: float, normalised: 
         Edges first, then the feature pairs ``a < b`` (in feature order).
     """
     E = (edge_topology(F, len(V)) if topology is None else topology).edges
-    le = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    # np.take: the same rows as V[E[:, 0]], gathered several times faster
+    le = np.linalg.norm(np.take(V, E[:, 0], axis=0) - np.take(V, E[:, 1], axis=0), axis=1)
     floor = _EDGE_CLAMP * max(float(le.mean()) if len(le) else 0.0, np.finfo(float).tiny)
     we = beta / np.maximum(le, floor) ** 2
     f = np.asarray(features, dtype=np.int64)
@@ -139,9 +140,9 @@ def euclidean_pairs(V, F, features, phi_normalised, *, beta: float, normalised: 
             we = we / len(E)
         if wf.sum() > 0:
             wf = wf / wf.sum()
-    pairs = np.r_[E, fp].astype(np.int64)
-    delta = np.r_[le, np.full(len(fp), float(feature_target))]
-    return pairs, delta, np.r_[we, wf]
+    pairs = np.concatenate([E, fp]).astype(np.int64, copy=False)
+    delta = np.concatenate([le, np.full(len(fp), float(feature_target))])
+    return pairs, delta, np.concatenate([we, wf])
 
 
 def _component_form(V, F, topo, *, beta, normalised, seed, max_iter, rtol, solver, device, tuning, stats,
@@ -184,8 +185,9 @@ def euclidean_embedding(mesh: Mesh, *, beta: float, normalised: bool, seed: int 
     n_comp, lab = topo.components
     t_topo = time.perf_counter() - t0
     used = lab >= 0  # the vertices of some face
-    c = V0[used].mean(axis=0)
-    r = float(np.max(np.linalg.norm(V0[used] - c, axis=1)))
+    Vu = V0 if used.all() else V0[used]
+    c = Vu.mean(axis=0)
+    r = float(np.max(np.linalg.norm(Vu - c, axis=1)))
     if r <= 0:
         raise ValueError("mesh has zero extent (all vertices at one point)")
     V = (V0 - c) / r
