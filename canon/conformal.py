@@ -352,7 +352,7 @@ def conformal_factor(V, F, *, K=None, topology: EdgeTopology | None = None, solv
     lab_used = lab[used]
     # pin the lowest vertex of every component (labels are numbered in that order)
     pin = lab < 0
-    pin[used[np.unique(lab_used, return_index=True)[1]]] = True
+    pin[used[:1] if n_comp == 1 else used[np.unique(lab_used, return_index=True)[1]]] = True
     keep = np.flatnonzero(~pin)
     K_given = K
     phi = None
