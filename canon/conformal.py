@@ -66,6 +66,7 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order as _breadth_first
 from scipy.sparse.csgraph import connected_components as _graph_components
 
 from ..kernels._order import stable_order
@@ -153,13 +154,14 @@ class EdgeTopology:
         """
         offsets, nbr = self.neighbours
         n = self.n
+        # the edge graph is symmetric: a directed search along it reaches a vertex's whole component
         graph = sp.csr_matrix((np.ones(len(nbr), dtype=np.int8), nbr, offsets), shape=(n, n))
-        count, raw = _graph_components(graph, directed=False)
         used = np.bincount(self.faces.ravel(), minlength=n) > 0
         if not used.any():
             return 0, np.full(n, -1, dtype=np.int64)
-        if count == 1 and used.all():
-            return 1, np.zeros(n, dtype=np.int64)  # the usual case: nothing to renumber
+        if used.all() and len(_breadth_first(graph, 0, directed=True, return_predecessors=False)) == n:
+            return 1, np.zeros(n, dtype=np.int64)  # the usual case: one search, nothing to renumber
+        count, raw = _graph_components(graph, directed=True, connection="strong")
         # renumber the components that hold a used vertex densely, in order of their lowest vertex
         first = np.full(count, n, dtype=np.int64)
         np.minimum.at(first, raw[used], np.flatnonzero(used))
