@@ -118,6 +118,10 @@ def test_device_cg_majorises(device, rng):
                        tuning=SparseSmacofTuning(cuda_graph=True))
     np.testing.assert_array_equal(gr.X, res.X)
     assert gr.history == res.history
+    # the CG's block size (on CUDA; the CPU runs one thread) changes only the order of the block sums
+    bl = sparse_smacof(P, delta, w, X, max_iter=40, rtol=0.0, solver="cg", cg_iters=5, cg_tol=None, device=device,
+                       tuning=SparseSmacofTuning(cg_block_dim=32))
+    np.testing.assert_allclose(bl.X, res.X, atol=1e-4 * np.abs(res.X).max())
     # one CG step with many iterations is the exact Guttman step
     one = sparse_smacof(P, delta, w, X, max_iter=1, rtol=0.0, solver="cg", cg_iters=300, cg_tol=None, device=device)
     Xr, _, _ = dense_reference(P, delta, w, X)
@@ -176,6 +180,9 @@ def test_tuning_and_bad_input(device, rng):
     P, delta, w, X = problem(rng)
     with pytest.raises(ValueError, match="power of two"):
         SparseSmacofTuning(block_dim=100)
+    for bad in (100, 2048, -1):
+        with pytest.raises(ValueError, match="cg_block_dim"):
+            SparseSmacofTuning(cg_block_dim=bad)
     # the launch shape changes nothing but the float32 rounding order
     a, _ = sparse_guttman_step(P, delta, w, X, device=device, tuning=SparseSmacofTuning(block_dim=64))
     b, _ = sparse_guttman_step(P, delta, w, X, device=device)

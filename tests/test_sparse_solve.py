@@ -78,3 +78,14 @@ def test_bad_input():
         spd_cg(A, np.ones(4), device="cpu", rtol=0.0)
     with pytest.raises(ValueError, match="solver"):
         conformal_factor(*icosphere(1), solver="lu")
+
+
+def test_cg_launch_shape():
+    from canonforms.kernels._reduce import CG_BLOCKS, cg_launch_shape
+
+    assert cg_launch_shape(10000, False) == (1, 1)     # the Warp CPU: one thread
+    assert cg_launch_shape(1, True) == (128, 1)
+    assert cg_launch_shape(10000, True) == (128, 79)   # blocks of 128 while they fit in CG_BLOCKS
+    assert cg_launch_shape(50000, True) == (512, 98)
+    B, nb = cg_launch_shape(10**6, True)               # past 1024 * CG_BLOCKS rows: a grid stride
+    assert (B, nb) == (1024, CG_BLOCKS)
