@@ -14,15 +14,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from bench_euclidean import star_mesh  # noqa: E402
-
-import canonforms.canon.conformal as conf  # noqa: E402
-from canonforms.canon.methods.euclidean import (BETA_NORMALISED, BETA_RANDOM, euclidean_pairs,  # noqa: E402
-                                                feature_points)
-from canonforms.canon.sparse_mds import sparse_smacof  # noqa: E402
-from canonforms.kernels._reduce import cg_launch_shape  # noqa: E402
-from canonforms.kernels.device import warp  # noqa: E402
-from canonforms.kernels.sparse_pairs import SparseSmacofTuning  # noqa: E402
+import canonforms.canon.conformal as conf
+from bench_euclidean import star_mesh
+from canonforms.canon.methods.euclidean import BETA_NORMALISED, BETA_RANDOM, euclidean_pairs, feature_points
+from canonforms.canon.sparse_mds import sparse_smacof
+from canonforms.kernels._reduce import cg_launch_shape
+from canonforms.kernels.device import warp
+from canonforms.kernels.sparse_pairs import SparseSmacofTuning
 
 wp = warp()
 DEV = sys.argv[2] if len(sys.argv) > 2 else "cuda:0"

@@ -6,14 +6,19 @@
 Prints one JSON line of milliseconds: the edge topology with everything the rows read from it,
 feature_points, euclidean_pairs and PairCSR.
 """
-import sys, time, json
-import numpy as np
+import json
+import sys
+import time
 from pathlib import Path
+
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_euclidean import star_mesh
-from canonforms.canon.conformal import edge_topology, conformal_factor, normalise_factor
-from canonforms.canon.methods.euclidean import feature_points, euclidean_pairs, BETA_RANDOM
+from canonforms.canon.conformal import conformal_factor, edge_topology, normalise_factor
+from canonforms.canon.methods.euclidean import BETA_RANDOM, euclidean_pairs, feature_points
 from canonforms.kernels.sparse_pairs import PairCSR
+
 m = star_mesh(10000); V0 = np.asarray(m.vertices); F = np.asarray(m.faces); n = len(V0)
 c = V0.mean(0); V = (V0 - c) / np.max(np.linalg.norm(V0 - c, axis=1))
 phi = conformal_factor(V, F)

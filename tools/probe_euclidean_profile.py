@@ -16,9 +16,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from bench_euclidean import star_mesh  # noqa: E402
-
-from canonforms.canon.methods.euclidean import BETA_NORMALISED, BETA_RANDOM, euclidean_embedding  # noqa: E402
+from bench_euclidean import star_mesh
+from canonforms.canon.methods.euclidean import BETA_NORMALISED, BETA_RANDOM, euclidean_embedding
 
 dev = sys.argv[1] if len(sys.argv) > 1 else "cuda"
 n = int(sys.argv[2]) if len(sys.argv) > 2 else 10000
@@ -27,7 +26,7 @@ solver = "cg" if dev.startswith("cuda") else "auto"
 mesh = star_mesh(n)
 for normalised, beta in ((False, BETA_RANDOM), (True, BETA_NORMALISED)):
     name = "normalised" if normalised else "random"
-    run = lambda st=None: euclidean_embedding(mesh, beta=beta, normalised=normalised, device=dev,  # noqa: E731
+    run = lambda st=None: euclidean_embedding(mesh, beta=beta, normalised=normalised, device=dev,
                                                solver=solver, stats=st)
     run(), run()
     ts, stages = [], []
