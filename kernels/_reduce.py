@@ -40,16 +40,19 @@ def block_total(part: wp.array2d(dtype=Any), buf: int):
     return wp.tile_extract(wp.tile_sum(wp.tile_load(part, shape=(1, CG_BLOCKS), offset=(buf, 0))), 0)
 
 
-def cg_launch_shape(n: int, gpu: bool) -> tuple[int, int]:
+def cg_launch_shape(n: int, gpu: bool, block: int = 0) -> tuple[int, int]:
     """``(threads a block, blocks)`` of a device-CG launch over ``n`` rows.
 
-    On a GPU the block is the smallest power of two in 128..1024 that keeps the
-    blocks within :data:`CG_BLOCKS` (each then walks its rows with a grid
-    stride past that); the Warp CPU runs one block of one thread.
+    On a GPU the block is ``block`` if given, else the smallest power of two in
+    128..1024 that keeps the blocks within :data:`CG_BLOCKS`; the blocks are
+    capped at that count (each then walks its rows with a grid stride).  The
+    Warp CPU runs one block of one thread.
     """
     if not gpu:
         return 1, 1
-    B = 128
-    while B < 1024 and -(-n // B) > CG_BLOCKS:
-        B *= 2
+    B = int(block)
+    if not B:
+        B = 128
+        while B < 1024 and -(-n // B) > CG_BLOCKS:
+            B *= 2
     return B, int(min(CG_BLOCKS, max(1, -(-n // B))))

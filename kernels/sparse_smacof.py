@@ -63,7 +63,7 @@ import functools
 
 import numpy as np
 
-from ._reduce import CG_BLOCKS, block_total, cg_launch_shape
+from ._reduce import block_total, cg_launch_shape
 from .device import opencl_context, opencl_program, resolve_device, warp
 from .sparse_pairs import SPARSE_SMACOF_DEFAULT, PairCSR, SparseSmacofTuning, check_points
 
@@ -367,10 +367,7 @@ class SparseGuttmanOperator:
         pin = wp.array(pinned.astype(np.int32), dtype=wp.int32, device=d)
         R, Z, Q = (wp.zeros(n, dtype=wp.vec3, device=d) for _ in range(3))
         P = [wp.zeros(n, dtype=wp.vec3, device=d) for _ in range(2)]  # iteration k writes P[k % 2], reads the other
-        B, nb = cg_launch_shape(n, self._B > 1)
-        if self.tuning.cg_block_dim and self._B > 1:
-            B = self.tuning.cg_block_dim
-            nb = int(min(CG_BLOCKS, max(1, -(-n // B))))
+        B, nb = cg_launch_shape(n, self._B > 1, self.tuning.cg_block_dim)
         pq = wp.zeros((1, nb), dtype=wp.vec3d, device=d)
         rz = wp.zeros((2, nb), dtype=wp.vec3d, device=d)
         self._X.assign(wp.array(X32, dtype=wp.vec3, device=d))

@@ -89,3 +89,5 @@ def test_cg_launch_shape():
     assert cg_launch_shape(50000, True) == (512, 98)
     B, nb = cg_launch_shape(10**6, True)               # past 1024 * CG_BLOCKS rows: a grid stride
     assert (B, nb) == (1024, CG_BLOCKS)
+    assert cg_launch_shape(10000, True, block=32) == (32, CG_BLOCKS)  # a block set by hand, blocks capped
+    assert cg_launch_shape(10000, False, block=32) == (1, 1)
