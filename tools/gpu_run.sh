@@ -19,7 +19,8 @@
 #   rows_tests  the tests of the later rows, 3D spatial pyramids and their kernels on CUDA alone
 #   euclidean   bench_euclidean.py --device cuda --repeats 5 (all sizes and solvers, the conformal-factor peer)
 #   euclidean_probe  tools/probe_cg_blocks.py at 10k and 50k (the device CGs' block sizes, CUDA graphs)
-#               and tools/probe_euclidean_profile.py at 10k (stage split and cProfile of both rows)
+#               and tools/probe_euclidean_profile.py at 10k (stage split and cProfile of both rows);
+#               euclidean_profile: the profile alone
 #   nonmetric   bench_smacof.py at 2k and 5k, every non-metric (form, isotonic) variant (host / device / parallel PAVA)
 #   skeleton spatial_pyramid
 #               bench_<name>.py --device cuda --quick (each under two minutes)
@@ -96,7 +97,8 @@ for s in "$@"; do
              | tee "$OUT/$s.log" | tail -40 ;;
     euclidean_probe)
            PYTHONPATH=$SITE timeout 200 python3 tools/probe_cg_blocks.py 10000,50000 cuda:0 2>&1 \
-             | tee "$OUT/probe_cg_blocks.log" | grep -v "^Warp\|^   " | tail -40
+             | tee "$OUT/probe_cg_blocks.log" | grep -v "^Warp\|^   " | tail -40 ;&  # then the profile
+    euclidean_profile)
            PYTHONPATH=$SITE timeout 100 python3 tools/probe_euclidean_profile.py cuda 10000 10 > "$OUT/profile_10k.log" 2>&1
            grep median "$OUT/profile_10k.log" ;;
     skeleton|spatial_pyramid)
